@@ -404,6 +404,10 @@ class InstanceSummary(Message):
     best_score: Prob = 0.0
     best_step: int = -1
     best_bbox_xyxy_px: list[FiniteFloat] | None = None
+    last_step: int = Field(default=-1, description="Latest frame step in which the instance was seen")
+    last_bbox_xyxy_px: list[FiniteFloat] | None = None
+    last_score: Prob = Field(default=0.0, description="Mean caption similarity inside the latest view's mask")
+    confirmed: bool = True
     intrinsic: dict[str, Verdict] = Field(default_factory=dict)
 
 
