@@ -18,10 +18,9 @@ import sys
 from typing import Sequence
 
 import contextnav.commands as _commands
+from contextnav.errors import CliError
 
-
-class CliError(Exception):
-    """A user-facing failure: printed as one line, exit code 2."""
+__all__ = ["CliError", "build_parser", "main"]
 
 
 def _discover(package: object) -> list[object]:
@@ -54,4 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Re-import so that handlers and this entry point share one CliError class.
+    from contextnav.cli import main as _main
+
+    sys.exit(_main())

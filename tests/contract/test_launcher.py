@@ -1,0 +1,84 @@
+"""`contextnav up --detach` starts every service as a real process; `contextnav down` leaves none behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from contextnav.launcher import START_ORDER, port_free
+from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
+
+pytestmark = pytest.mark.timeout(240)
+ROOT = Path(__file__).parents[2]
+
+
+def _offset() -> int:
+    for _ in range(50):
+        off = random.randrange(2000, 20000, 10)
+        if all(port_free(p + off) for p in [DEFAULT_ZENOH_PORT, *DEFAULT_PORTS.values()]):
+            return off
+    pytest.skip("no free block of ports on loopback")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return not (stat.exists() and stat.read_text().split(")")[-1].split()[0] == "Z")
+
+
+def _cli(*args: str, timeout: float = 200) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "contextnav.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_up_detach_health_and_down(tmp_path):
+    off = _offset()
+    run_dir = tmp_path / "run"
+    up = _cli("up", "--detach", "--run-dir", str(run_dir), "--port-offset", str(off))
+    stack = json.loads((run_dir / "stack.json").read_text()) if (run_dir / "stack.json").exists() else None
+    try:
+        assert up.returncode == 0, up.stdout + up.stderr
+        assert stack is not None
+        names = [p["name"] for p in stack["procs"]]
+        assert names == ["router", *START_ORDER]
+        for svc in START_ORDER:
+            port = DEFAULT_PORTS[svc] + off
+            assert f"http://127.0.0.1:{port}" in up.stdout
+            r = httpx.get(f"http://127.0.0.1:{port}/health", timeout=5)
+            assert r.status_code == 200, (svc, r.text)
+            body = r.json()
+            assert body["ready"] is True and body["checks"]["bus"] is True and body["service"] == svc
+            metrics = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=5)
+            assert metrics.status_code == 200 and "cnav_http_requests_total" in metrics.text
+        # A second `up` on the same run dir is refused with one line.
+        again = _cli("up", "--detach", "--run-dir", str(run_dir), "--port-offset", str(off), timeout=60)
+        assert again.returncode == 2 and "already" in again.stderr and "Traceback" not in again.stderr
+    finally:
+        down = _cli("down", "--run-dir", str(run_dir), timeout=60)
+    assert down.returncode == 0, down.stderr
+    deadline = time.monotonic() + 5
+    pids = [p["pid"] for p in stack["procs"]] if stack else []
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in pids if _alive(p)], "processes left behind after down"
+    assert not (run_dir / "stack.json").exists()
+    for port in [DEFAULT_ZENOH_PORT + off, *(p + off for p in DEFAULT_PORTS.values())]:
+        with socket.socket() as s:
+            assert s.connect_ex(("127.0.0.1", port)) != 0, f"port {port} still listening"
+
+
+def test_down_without_stack_is_harmless(tmp_path):
+    r = _cli("down", "--run-dir", str(tmp_path / "none"), timeout=30)
+    assert r.returncode == 0 and "no stack" in r.stdout
