@@ -10,7 +10,7 @@ import logging
 import signal
 import threading
 
-from pydantic import Field
+from pydantic import AliasChoices, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from services.common.bus import Bus, BusSettings
@@ -25,7 +25,8 @@ class RouterSettings(BaseSettings):
 
     host: str = Field(default=LOOPBACK, description="Address the router listens on")
     port: int = Field(default=DEFAULT_ZENOH_PORT, ge=1, le=65535, description="Router TCP port")
-    log_level: str = "INFO"
+    config_file: str | None = Field(default=None, description="Zenoh JSON5 router config (ACL, TLS, ...)")
+    log_level: str = Field(default="INFO", validation_alias=AliasChoices("CNAV_LOG_LEVEL", "log_level"))
 
     @property
     def endpoint(self) -> str:
@@ -38,7 +39,9 @@ def main(settings: RouterSettings | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    with Bus(BusSettings(mode="router", listen=[settings.endpoint], connect=[]), name="router"):
+    bus_settings = BusSettings(mode="router", listen=[settings.endpoint], connect=[],
+                               config_file=settings.config_file)
+    with Bus(bus_settings, name="router"):
         log.info("zenoh router listening on %s", settings.endpoint)
         print(f"zenoh router ready on {settings.endpoint}", flush=True)
         stop.wait()

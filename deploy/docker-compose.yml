@@ -1,0 +1,149 @@
+# Context-Nav as containers: a Zenoh router and the five services from one image.
+#   docker compose -f deploy/docker-compose.yml up --build
+# HTTP ports are published on 127.0.0.1 only; the planner (8000) is the public face.
+# Perception reserves one NVIDIA GPU and reads model weights from ./weights (see README).
+# The optional `llm` profile adds an OpenAI-compatible model server for the LLM parser and the VLM:
+#   docker compose -f deploy/docker-compose.yml --profile llm up
+name: contextnav
+
+x-service: &service
+  image: contextnav:latest
+  build:
+    context: ..
+    dockerfile: deploy/Dockerfile
+  env_file: [contextnav.env]
+  restart: unless-stopped
+  depends_on:
+    router:
+      condition: service_healthy
+
+x-health: &health
+  interval: 5s
+  timeout: 3s
+  retries: 20
+  start_period: 20s
+
+services:
+  router:
+    image: contextnav:latest
+    build:
+      context: ..
+      dockerfile: deploy/Dockerfile
+    command: ["contextnav", "serve", "router"]
+    environment:
+      CNAV_ROUTER_HOST: 0.0.0.0
+      CNAV_ROUTER_PORT: "7447"
+      CNAV_ROUTER_CONFIG_FILE: /etc/contextnav/zenoh-router.json5
+    volumes:
+      - ./zenoh-router.json5:/etc/contextnav/zenoh-router.json5:ro
+    ports:
+      - "127.0.0.1:7447:7447"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2)"]
+    restart: unless-stopped
+
+  sim:
+    <<: *service
+    command: ["contextnav", "serve", "sim"]
+    environment:
+      CNAV_SIM_HTTP_HOST: 0.0.0.0
+      CNAV_SIM_HTTP_PORT: "8001"
+    ports:
+      - "127.0.0.1:8001:8001"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8001/health"]
+
+  llm_parser:
+    <<: *service
+    command: ["contextnav", "serve", "llm_parser"]
+    environment:
+      CNAV_LLM_PARSER_HTTP_HOST: 0.0.0.0
+      CNAV_LLM_PARSER_HTTP_PORT: "8002"
+    ports:
+      - "127.0.0.1:8002:8002"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8002/health"]
+
+  perception:
+    <<: *service
+    command: ["contextnav", "serve", "perception"]
+    environment:
+      CNAV_PERCEPTION_HTTP_HOST: 0.0.0.0
+      CNAV_PERCEPTION_HTTP_PORT: "8003"
+    volumes:
+      - ./weights:/weights:ro
+      - hf-cache:/home/cnav/.cache/huggingface
+    ports:
+      - "127.0.0.1:8003:8003"
+    healthcheck:
+      <<: *health
+      start_period: 120s
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8003/health"]
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+
+  mapping:
+    <<: *service
+    command: ["contextnav", "serve", "mapping"]
+    environment:
+      CNAV_MAPPING_HTTP_HOST: 0.0.0.0
+      CNAV_MAPPING_HTTP_PORT: "8004"
+    ports:
+      - "127.0.0.1:8004:8004"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8004/health"]
+
+  planner:
+    <<: *service
+    command: ["contextnav", "serve", "planner"]
+    environment:
+      CNAV_PLANNER_HTTP_HOST: 0.0.0.0
+      CNAV_PLANNER_HTTP_PORT: "8000"
+      CNAV_LLM_PARSER_URL: http://llm_parser:8002
+    ports:
+      - "127.0.0.1:8000:8000"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8000/health"]
+    depends_on:
+      router:
+        condition: service_healthy
+      llm_parser:
+        condition: service_healthy
+      perception:
+        condition: service_healthy
+      mapping:
+        condition: service_healthy
+
+  # Optional OpenAI-compatible server (vLLM) for the `llm` parser backend and an API-served VLM.
+  llm:
+    profiles: ["llm"]
+    image: vllm/vllm-openai:latest
+    command: ["--model", "/models/llm", "--served-model-name", "contextnav-llm", "--port", "8010"]
+    volumes:
+      - ./weights/llm:/models/llm:ro
+    ports:
+      - "127.0.0.1:8010:8010"
+    healthcheck:
+      <<: *health
+      start_period: 300s
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8010/health"]
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+
+volumes:
+  hf-cache: {}
