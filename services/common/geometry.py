@@ -115,7 +115,7 @@ def project(points_world: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray)
 
 
 def wrap_angle(a_rad: float | np.ndarray) -> float | np.ndarray:
-    """Wrap to ``(-pi, pi]``."""
+    """Wrap to ``[-pi, pi)``."""
     return (np.asarray(a_rad) + np.pi) % (2 * np.pi) - np.pi if isinstance(a_rad, np.ndarray) else \
         (a_rad + math.pi) % (2 * math.pi) - math.pi
 

@@ -1,0 +1,46 @@
+"""CLI commands of the foundation: schemas, bench bus (quick), one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.common.messages import ALL_MESSAGES
+
+ROOT = Path(__file__).parents[2]
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "contextnav.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_schemas_written_one_per_message(tmp_path):
+    r = _cli("schemas", "--out", str(tmp_path / "s"))
+    assert r.returncode == 0, r.stderr
+    files = sorted(p.name for p in (tmp_path / "s").iterdir())
+    assert files == sorted(f"{m.__name__}.schema.json" for m in ALL_MESSAGES)
+    frame = json.loads((tmp_path / "s" / "Frame.schema.json").read_text())
+    assert frame["x-arrays"]["rgb"] == {"dtypes": ["uint8"], "rank": 3, "required": True}
+    assert "T_world_cam" in frame["properties"]
+
+
+def test_schemas_bad_out_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = _cli("schemas", "--out", str(blocker / "sub"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+@pytest.mark.timeout(180)
+def test_bench_bus_quick_json():
+    r = _cli("bench", "bus", "--quick", "--json", "--width", "160", "--height", "120")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["latency_received"] == out["latency_sent"] == 20
+    assert out["one_way_latency_ms"]["median"] > 0 and out["throughput_frames_per_s"] > 0
+    assert {row["encoding"] for row in out["codec"]} == {"raw", "depth zlib", "rgb jpeg + depth png"}
