@@ -1,0 +1,195 @@
+"""One goal's decision loop: from a map state to an action (exploration, verification, approach, stop).
+
+:class:`EpisodeRunner` owns the per-goal state (initial look, frontier goal, blacklist, override flag,
+verifier records, stuck memory) and turns each step's :class:`MapState` plus its arrays into one
+:class:`Decision`. It does no I/O; VQA questions go through the ``ask`` callable the service provides.
+
+Modes (``PlannerOptions``): ``contextnav`` (value-ranked frontiers, room override, the three checks,
+each switchable; ``exploration=nearest`` for the ablation) and ``vlfm`` (the baseline: the value map
+follows the target category alone, no override, stop at the first confirmed detection of the category).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.common.geometry import GridSpec
+from services.common.messages import ActionType, EpisodeState, InstanceSummary, MapState, ParsedGoal, \
+    PlannerOptions, Rejection
+from services.planner.exploration import ExplorationConfig, Explorer
+from services.planner.motion import CostMap, DistanceField, MotionConfig, StuckMonitor, action_towards, \
+    lookahead_point, turn_towards
+from services.planner.verification import Ask, RoomView, VerifyConfig, Verifier, instance_room
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
+    approach_search_m: float = 2.5     # look this far around a target's centre for a reachable stop cell
+    stop_slack_m: float = 0.15         # stop once this close to the best reachable stop cell
+    frontier_snap_m: float = 0.8       # a frontier is reachable if a reachable cell is this close
+
+
+def goal_for_mode(parsed: ParsedGoal, options: PlannerOptions) -> ParsedGoal:
+    """The goal perception and mapping should work on: in ``vlfm`` mode, the target category alone
+    (caption = category, no context prompts, no attributes, no relations)."""
+    if options.mode != "vlfm":
+        return parsed
+    return ParsedGoal(target=parsed.target, caption=parsed.target, backend=parsed.backend,
+                      warnings=list(parsed.warnings) + ["vlfm mode: category-only goal"])
+
+
+@dataclass
+class Decision:
+    action: ActionType
+    state: EpisodeState
+    reason: str
+    candidate_id: int | None = None
+
+
+class EpisodeRunner:
+    """Decision state of one goal on one robot."""
+
+    def __init__(self, goal: ParsedGoal, options: PlannerOptions, cfg: EpisodeConfig = EpisodeConfig()):
+        self.goal = goal_for_mode(goal, options)
+        self.options = options
+        ex = cfg.exploration
+        ex = ExplorationConfig(mode=options.exploration, initial_turns=ex.initial_turns, reach_m=ex.reach_m,
+                               same_frontier_m=ex.same_frontier_m, blacklist_radius_m=ex.blacklist_radius_m,
+                               max_tries=ex.max_tries, stall_steps=ex.stall_steps, progress_m=ex.progress_m,
+                               switch_margin=ex.switch_margin,
+                               room_override=options.room_override and options.mode != "vlfm")
+        self.cfg = cfg
+        self.explorer = Explorer(ex)
+        self.verifier = Verifier(self.goal, options, cfg.verify)
+        self.stuck = StuckMonitor(cfg.motion)
+        self.last_step = -1
+        self.steps = 0
+        self.finished = False
+        self.vqa_calls = 0
+        self.vqa_failures = 0
+        self.last_decision: Decision | None = None
+
+    # ---- helpers -----------------------------------------------------------------------------------
+    def rejections(self) -> list[Rejection]:
+        return self.verifier.rejections()
+
+    def _override_room(self, instances: list[InstanceSummary], rooms: RoomView | None) -> int | None:
+        """Conditions (i) and (ii) of the room override: the best candidate's room has an unseen
+        context category."""
+        if not self.explorer.cfg.room_override or self.explorer.override_used:
+            return None
+        ctx = [c for c in self.goal.context if c != self.goal.target]
+        if not ctx:
+            return None
+        rejected = {r.instance_id for r in self.rejections()}
+        cands = [i for i in self.verifier.candidates(instances) if i.id not in rejected]
+        if not cands:
+            return None
+        room = instance_room(cands[0], rooms)
+        if room < 0:
+            return None
+        seen = {i.category for i in instances if instance_room(i, rooms) == room}
+        return room if any(c not in seen for c in ctx) else None
+
+    # ---- the step ----------------------------------------------------------------------------------
+    def decide(self, state: MapState, arrays: dict[str, np.ndarray], ask: Ask | None = None) -> Decision:
+        """The action for ``state.step`` (call once per step, in step order)."""
+        if self.finished:
+            return Decision(ActionType.STOP, EpisodeState.STOPPED, "episode already ended")
+        dec = self._decide(state, arrays, ask)
+        self.stuck.record(dec.action)
+        self.last_step = state.step
+        self.steps += 1
+        self.last_decision = dec
+        if dec.action is ActionType.STOP:
+            self.finished = True
+        return dec
+
+    def _decide(self, state: MapState, arrays: dict[str, np.ndarray], ask: Ask | None) -> Decision:
+        g = state.grid
+        grid = GridSpec(g.origin_x_m, g.origin_y_m, g.cell_m, g.rows, g.cols)
+        pose = state.pose
+        x, y, yaw = pose.x_m, pose.y_m, pose.yaw_rad
+        self.stuck.update(x, y, yaw)
+        rooms = RoomView(arrays["rooms"], grid) if "rooms" in arrays else None
+        # Verification runs every step, even during the initial look.
+        out = self.verifier.step(state.step, state.instances, rooms, ask)
+        self.vqa_calls += out.vqa_calls
+        self.vqa_failures += out.vqa_failures
+        if self.explorer.look_turn():
+            st = EpisodeState.VERIFYING if out.focus is not None else EpisodeState.EXPLORING
+            return Decision(ActionType.TURN_LEFT, st, f"initial look {self.explorer.turns_done}/"
+                            f"{self.explorer.cfg.initial_turns}",
+                            out.accepted.id if out.accepted else (out.focus.id if out.focus else None))
+        costmap = CostMap(arrays["navigable"], grid, self.cfg.motion, arrays.get("explored"), self.stuck.blocked_xy)
+        field_ = DistanceField.from_agent(costmap, x, y)
+        recover = self.stuck.recovery_action()
+        if out.accepted is not None:
+            dec = self._approach(out.accepted, field_, costmap, x, y, yaw, stop=True)
+            if dec is not None:
+                return dec if recover is None or dec.action is ActionType.STOP else \
+                    Decision(recover, dec.state, "stuck recovery", dec.candidate_id)
+        if out.focus is not None:
+            dec = self._approach(out.focus, field_, costmap, x, y, yaw, stop=False)
+            if dec is not None:
+                return dec if recover is None else Decision(recover, dec.state, "stuck recovery", dec.candidate_id)
+        if recover is not None:
+            return Decision(recover, EpisodeState.EXPLORING, "stuck recovery")
+
+        def reach(fx: float, fy: float) -> tuple[float, tuple[float, float] | None]:
+            near = field_.nearest_reachable(fx, fy, self.cfg.frontier_snap_m)
+            if near is None:
+                return math.inf, None
+            return near[2], (near[0], near[1])
+
+        goal = self.explorer.choose(state.frontiers, reach, (x, y), state.step,
+                                    self._override_room(state.instances, rooms))
+        cand = out.accepted.id if out.accepted else None
+        if goal is None:
+            if out.accepted is not None:
+                return Decision(ActionType.TURN_LEFT, EpisodeState.NAVIGATING,
+                                "target not reachable yet and no frontier left; looking around", cand)
+            return Decision(ActionType.STOP, EpisodeState.FAILED, "exploration exhausted: no reachable frontier "
+                            "and no verified target")
+        path = field_.path_to(*goal.goal_xy)
+        if path is None:
+            self.explorer.fail(goal.x_m, goal.y_m, "no path")
+            return Decision(ActionType.TURN_LEFT, EpisodeState.EXPLORING, "frontier lost; re-planning", cand)
+        wx, wy = lookahead_point(path, x, y, self.cfg.motion.lookahead_m)
+        act = action_towards(x, y, yaw, wx, wy, costmap, self.cfg.motion)
+        st = EpisodeState.NAVIGATING if out.accepted is not None else EpisodeState.EXPLORING
+        return Decision(act, st, f"{goal.reason} at ({goal.x_m:.2f}, {goal.y_m:.2f}), value {goal.value:.3f}", cand)
+
+    def _approach(self, inst: InstanceSummary, field_: DistanceField, costmap: CostMap, x: float, y: float,
+                  yaw: float, stop: bool) -> Decision | None:
+        """Drive to the reachable cell nearest the instance; stop there (``stop``) or face it."""
+        cx, cy = float(inst.center_m[0]), float(inst.center_m[1])
+        state = EpisodeState.NAVIGATING if stop else EpisodeState.VERIFYING
+        near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m)
+        if near is None:
+            return None     # not reachable through known space yet: keep exploring
+        sx, sy, _ = near
+        d_best = math.hypot(sx - cx, sy - cy)
+        d_agent = math.hypot(x - cx, y - cy)
+        if math.hypot(x - sx, y - sy) <= self.cfg.stop_slack_m + 0.5 * costmap.grid.cell_m or \
+                d_agent <= d_best + self.cfg.stop_slack_m:
+            if stop:
+                return Decision(ActionType.STOP, EpisodeState.STOPPED,
+                                f"reached verified {inst.category} #{inst.id} ({d_agent:.2f} m from its centre)",
+                                inst.id)
+            turn = turn_towards(x, y, yaw, cx, cy, self.cfg.motion)
+            return Decision(turn or ActionType.TURN_LEFT, state,
+                            f"waiting for better views of {inst.category} #{inst.id}", inst.id)
+        path = field_.path_to(sx, sy)
+        if path is None:
+            return None
+        wx, wy = lookahead_point(path, x, y, self.cfg.motion.lookahead_m)
+        act = action_towards(x, y, yaw, wx, wy, costmap, self.cfg.motion)
+        verb = "approaching verified" if stop else "approaching candidate"
+        return Decision(act, state, f"{verb} {inst.category} #{inst.id}", inst.id)

@@ -1,0 +1,267 @@
+"""Local motion: a point-goal planner on the navigable grid, turned into discrete actions.
+
+Each step the planner builds a cost map from the mapping service's navigable grid on a coarser planning
+grid (``plan_cell_m``, 0.1 m by default, which keeps fast marching to a few ms on a house-sized crop),
+keeps the agent's centre ``agent_radius_m`` away from known obstacles, slows it near them (so paths keep
+clearance), and runs fast marching (scikit-fmm) outward from the agent. That one travel-time field
+answers every question of the step: the geodesic distance to each frontier, whether a goal is reachable,
+and the path to it (steepest descent from the goal back to the agent). The path's look-ahead point
+becomes ``forward`` (0.25 m) or ``turn_left``/``turn_right`` (30 degrees). A forward that did not move
+the agent marks the cell ahead as blocked for the rest of the episode (stuck recovery), so the next
+plan goes around it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import skfmm
+from scipy import ndimage
+
+from services.common.geometry import GridSpec, wrap_angle
+from services.common.messages import ActionType
+
+_NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Embodiment and planner parameters (metres, radians)."""
+
+    agent_radius_m: float = 0.18
+    forward_m: float = 0.25
+    turn_rad: float = math.radians(30.0)
+    plan_cell_m: float = 0.10
+    clearance_m: float = 0.25      # beyond the radius, speed ramps from slow to full over this band
+    min_speed: float = 0.15
+    lookahead_m: float = 0.6
+    heading_tol_rad: float = math.radians(16.0)
+    stuck_move_m: float = 0.05     # a forward that moved less than this counts as blocked
+    blocked_radius_m: float = 0.12
+
+
+class CostMap:
+    """Traversability and speed on the planning grid, built from one navigable grid."""
+
+    def __init__(self, navigable: np.ndarray, grid: GridSpec, cfg: MotionConfig = MotionConfig(),
+                 explored: np.ndarray | None = None, blocked_xy: list[tuple[float, float]] | None = None):
+        nav = np.asarray(navigable).astype(bool)
+        if nav.shape != grid.shape:
+            raise ValueError(f"navigable {nav.shape} != grid {grid.shape}")
+        self.cfg = cfg
+        self.fine = grid
+        f = max(1, int(round(cfg.plan_cell_m / grid.cell_m)))
+        self.factor = f
+        rows, cols = -(-grid.rows // f), -(-grid.cols // f)
+        self.grid = GridSpec(grid.origin_x_m, grid.origin_y_m, grid.cell_m * f, rows, cols)
+        # Obstacles are what is known to be blocked: not navigable but explored. Unknown space is not
+        # traversable either, but it does not push paths away (frontiers lie right next to it).
+        known_obstacle = ~nav if explored is None else (~nav & np.asarray(explored).astype(bool))
+        free_c = self._pool(nav, f, "mean") >= 0.5
+        obst_c = self._pool(known_obstacle, f, "max")
+        free_c &= ~obst_c
+        if blocked_xy:
+            pts = np.asarray(blocked_xy, dtype=np.float64).reshape(-1, 2)
+            self._stamp(obst_c, pts, cfg.blocked_radius_m)
+            free_c &= ~obst_c
+        self.free = free_c
+        self.obstacle = obst_c
+        clear = ndimage.distance_transform_edt(~obst_c) * self.grid.cell_m if obst_c.any() else \
+            np.full(obst_c.shape, 1e3)
+        # A coarse obstacle cell's centre may lie up to half a cell from the real wall face.
+        self.clearance_m = clear + 0.5 * self.grid.cell_m
+        self.traversable = free_c & (self.clearance_m >= cfg.agent_radius_m)
+        ramp = (self.clearance_m - cfg.agent_radius_m) / max(cfg.clearance_m, 1e-6)
+        self.speed = np.clip(ramp, cfg.min_speed, 1.0)
+
+    @staticmethod
+    def _pool(a: np.ndarray, f: int, how: str) -> np.ndarray:
+        if f == 1:
+            return a.astype(np.float32) if how == "mean" else a.copy()
+        r, c = a.shape
+        pr, pc = (-r) % f, (-c) % f
+        padded = np.pad(a.astype(np.float32), ((0, pr), (0, pc)), constant_values=0.0)
+        blocks = padded.reshape(padded.shape[0] // f, f, padded.shape[1] // f, f)
+        return blocks.mean(axis=(1, 3)) if how == "mean" else blocks.max(axis=(1, 3)) > 0
+
+    def _stamp(self, mask: np.ndarray, pts_xy: np.ndarray, radius_m: float) -> None:
+        n = int(math.ceil(radius_m / self.grid.cell_m))
+        i, j = self.grid.to_cell(pts_xy[:, 0], pts_xy[:, 1])
+        for di in range(-n, n + 1):
+            for dj in range(-n, n + 1):
+                if (di * di + dj * dj) * self.grid.cell_m ** 2 > radius_m ** 2 + 1e-9:
+                    continue
+                ii, jj = i + di, j + dj
+                ok = self.grid.inside(ii, jj)
+                mask[ii[ok], jj[ok]] = True
+
+    def cell(self, x_m: float, y_m: float) -> tuple[int, int]:
+        i, j = self.grid.to_cell(x_m, y_m)
+        return int(i), int(j)
+
+    def inside(self, i: int, j: int) -> bool:
+        return 0 <= i < self.grid.rows and 0 <= j < self.grid.cols
+
+    def is_traversable(self, x_m: float, y_m: float) -> bool:
+        i, j = self.cell(x_m, y_m)
+        return self.inside(i, j) and bool(self.traversable[i, j])
+
+
+@dataclass
+class DistanceField:
+    """Travel distance (metres, slowed near obstacles) from the agent over a cost map; inf = unreachable."""
+
+    costmap: CostMap
+    dist_m: np.ndarray
+    start_cell: tuple[int, int]
+
+    @classmethod
+    def from_agent(cls, costmap: CostMap, x_m: float, y_m: float) -> "DistanceField":
+        g = costmap.grid
+        si, sj = costmap.cell(x_m, y_m)
+        dist = np.full(g.shape, np.inf)
+        if not costmap.inside(si, sj):
+            return cls(costmap, dist, (si, sj))
+        trav = costmap.traversable.copy()
+        # The agent may stand closer to an obstacle than the radius (noise, a tight corner): let it
+        # leave through free cells around itself so that the field is never empty.
+        n = int(math.ceil((costmap.cfg.agent_radius_m + costmap.grid.cell_m) / g.cell_m))
+        i0, i1, j0, j1 = max(0, si - n), min(g.rows, si + n + 1), max(0, sj - n), min(g.cols, sj + n + 1)
+        trav[i0:i1, j0:j1] |= costmap.free[i0:i1, j0:j1]
+        trav[si, sj] = True
+        phi = np.ones(g.shape)
+        phi[si, sj] = -1.0
+        phi = np.ma.MaskedArray(phi, mask=~trav)
+        try:
+            tt = skfmm.travel_time(phi, costmap.speed, dx=g.cell_m, order=1)
+        except ValueError:  # no zero contour reachable (an isolated cell): only the start is reachable
+            dist[si, sj] = 0.0
+            return cls(costmap, dist, (si, sj))
+        dist = np.ma.filled(tt.astype(np.float64), np.inf)
+        dist[~trav] = np.inf
+        dist[si, sj] = 0.0
+        return cls(costmap, dist, (si, sj))
+
+    def at(self, x_m: float, y_m: float) -> float:
+        i, j = self.costmap.cell(x_m, y_m)
+        return float(self.dist_m[i, j]) if self.costmap.inside(i, j) else math.inf
+
+    def nearest_reachable(self, x_m: float, y_m: float, max_m: float) -> tuple[float, float, float] | None:
+        """The reachable cell closest (Euclidean) to ``(x_m, y_m)`` within ``max_m``: ``(x, y, travel)``;
+        ties go to the shorter travel. None when no reachable cell is that close."""
+        g = self.costmap.grid
+        ci, cj = self.costmap.cell(x_m, y_m)
+        n = int(math.ceil(max_m / g.cell_m)) + 1
+        i0, i1, j0, j1 = max(0, ci - n), min(g.rows, ci + n + 1), max(0, cj - n), min(g.cols, cj + n + 1)
+        if i0 >= i1 or j0 >= j1:
+            return None
+        sub = self.dist_m[i0:i1, j0:j1]
+        ii, jj = np.nonzero(np.isfinite(sub))
+        if ii.size == 0:
+            return None
+        xs, ys = g.to_world(ii + i0, jj + j0)
+        d = np.hypot(xs - x_m, ys - y_m)
+        keep = d <= max_m
+        if not keep.any():
+            return None
+        k = np.lexsort((sub[ii, jj][keep], np.round(d[keep], 3)))[0]
+        idx = np.flatnonzero(keep)[k]
+        return float(xs[idx]), float(ys[idx]), float(sub[ii[idx], jj[idx]])
+
+    def path_to(self, x_m: float, y_m: float, max_cells: int = 20000) -> list[tuple[float, float]] | None:
+        """Cell-centre waypoints from the agent to the goal cell (steepest descent), or None if unreachable."""
+        g = self.costmap.grid
+        i, j = self.costmap.cell(x_m, y_m)
+        if not self.costmap.inside(i, j) or not math.isfinite(self.dist_m[i, j]):
+            return None
+        cells = [(i, j)]
+        d = self.dist_m
+        for _ in range(max_cells):
+            if (i, j) == self.start_cell or d[i, j] <= 0.0:
+                break
+            best, bi, bj = d[i, j], i, j
+            for di, dj in _NEIGHBOURS:
+                ni, nj = i + di, j + dj
+                if 0 <= ni < g.rows and 0 <= nj < g.cols and d[ni, nj] < best:
+                    best, bi, bj = d[ni, nj], ni, nj
+            if (bi, bj) == (i, j):
+                break
+            i, j = bi, bj
+            cells.append((i, j))
+        cells.reverse()
+        xs, ys = g.to_world(np.array([c[0] for c in cells]), np.array([c[1] for c in cells]))
+        return list(zip(xs.tolist(), ys.tolist()))
+
+
+def lookahead_point(path: list[tuple[float, float]], x_m: float, y_m: float, lookahead_m: float
+                    ) -> tuple[float, float]:
+    """The first path point at least ``lookahead_m`` from the agent (the last point otherwise)."""
+    for px, py in path:
+        if math.hypot(px - x_m, py - y_m) >= lookahead_m:
+            return px, py
+    return path[-1]
+
+
+def action_towards(x_m: float, y_m: float, yaw_rad: float, wx: float, wy: float, costmap: CostMap | None,
+                   cfg: MotionConfig = MotionConfig()) -> ActionType:
+    """Turn until the waypoint is within the heading tolerance, then go forward.
+
+    A forward whose landing cell is not traversable becomes a turn towards the waypoint side."""
+    err = float(wrap_angle(math.atan2(wy - y_m, wx - x_m) - yaw_rad))
+    if abs(err) > cfg.heading_tol_rad:
+        return ActionType.TURN_LEFT if err > 0 else ActionType.TURN_RIGHT
+    if costmap is not None:
+        fx, fy = x_m + cfg.forward_m * math.cos(yaw_rad), y_m + cfg.forward_m * math.sin(yaw_rad)
+        if not costmap.is_traversable(fx, fy) and costmap.is_traversable(x_m, y_m):
+            return ActionType.TURN_LEFT if err >= 0 else ActionType.TURN_RIGHT
+    return ActionType.FORWARD
+
+
+def turn_towards(x_m: float, y_m: float, yaw_rad: float, tx: float, ty: float,
+                 cfg: MotionConfig = MotionConfig()) -> ActionType | None:
+    """A turn that brings ``(tx, ty)`` into the heading tolerance, or None when it already is."""
+    err = float(wrap_angle(math.atan2(ty - y_m, tx - x_m) - yaw_rad))
+    if abs(err) <= cfg.heading_tol_rad:
+        return None
+    return ActionType.TURN_LEFT if err > 0 else ActionType.TURN_RIGHT
+
+
+@dataclass
+class StuckMonitor:
+    """Remembers where forwards failed (collisions the map did not show) and for how long in a row."""
+
+    cfg: MotionConfig = field(default_factory=MotionConfig)
+    blocked_xy: list[tuple[float, float]] = field(default_factory=list)
+    consecutive: int = 0
+    total: int = 0
+    _last: tuple[float, float, float, ActionType] | None = None
+
+    def update(self, x_m: float, y_m: float, yaw_rad: float) -> bool:
+        """Call with the new pose before deciding; True when the previous forward was blocked."""
+        stuck = False
+        if self._last is not None and self._last[3] is ActionType.FORWARD:
+            lx, ly, lyaw, _ = self._last
+            if math.hypot(x_m - lx, y_m - ly) < self.cfg.stuck_move_m:
+                stuck = True
+                self.consecutive += 1
+                self.total += 1
+                d = self.cfg.forward_m * 0.8 + self.cfg.agent_radius_m * 0.5
+                self.blocked_xy.append((lx + d * math.cos(lyaw), ly + d * math.sin(lyaw)))
+                if len(self.blocked_xy) > 400:
+                    self.blocked_xy = self.blocked_xy[-400:]
+            else:
+                self.consecutive = 0
+        self._last = (x_m, y_m, yaw_rad, ActionType.STOP)
+        return stuck
+
+    def record(self, action: ActionType) -> None:
+        if self._last is not None:
+            self._last = (self._last[0], self._last[1], self._last[2], action)
+
+    def recovery_action(self) -> ActionType | None:
+        """After repeated blocked forwards, turn away (alternating sides) before re-planning."""
+        if self.consecutive >= 3:
+            return ActionType.TURN_LEFT if (self.total // 3) % 2 == 0 else ActionType.TURN_RIGHT
+        return None

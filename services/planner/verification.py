@@ -1,0 +1,332 @@
+"""Candidate verification: category -> intrinsic (VQA) -> extrinsic (3D relations), each switchable.
+
+A candidate is an instance of the mapping service's instance map whose category is the goal's target.
+
+1. **Category**: perception's confirmation (closed-set detector or VLM) travels as
+   ``InstanceSummary.confirmed``; with the check on, unconfirmed instances are not candidates.
+2. **Intrinsic**: :class:`services.planner.intrinsic.IntrinsicCheck` over the goal's attribute
+   questions, asked through an ``ask`` callable (the service wires it to the perception VQA queryable).
+3. **Extrinsic** (Sec. 3.4): (1) the target and at least one context instance in the same wall-bounded
+   room within 3 m geodesic; (2-4) relation triples grounded on instances and checked from candidate
+   viewpoints (:mod:`services.planner.relations`), viewpoints restricted to that room.
+
+A rejected candidate is remembered with its reason and the evidence it was judged on; it is not judged
+again until that evidence changes (intrinsic failures are final; an extrinsic rejection is revisited
+when new or moved context instances appear).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import skfmm
+
+from services.common.geometry import GridSpec
+from services.common.messages import (AttributeQuestion, InstanceSummary, ParsedGoal, PlannerOptions, Rejection,
+                                      Verdict)
+from services.planner.intrinsic import IntrinsicCheck, IntrinsicState, View
+from services.planner.relations import Tolerances, Triple, check_triples, room_mask_test
+
+# ask(instance, view, question) -> verdict, or None when the VQA service could not answer.
+Ask = Callable[[InstanceSummary, View, AttributeQuestion], Verdict | None]
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    same_room_geodesic_m: float = 3.0
+    defer_frames: int = 5
+    max_requeries: int = 1
+    unknown_fails: bool = False
+    max_context_per_category: int = 3
+    max_vqa_per_step: int = 8
+    tolerances: Tolerances = field(default_factory=Tolerances)
+
+
+@dataclass
+class RoomView:
+    """The room layer of one map state: labels (rows, cols; -1 = none) on ``grid``."""
+
+    labels: np.ndarray
+    grid: GridSpec
+
+    def room_at(self, x_m: float, y_m: float) -> int:
+        i, j = self.grid.to_cell(x_m, y_m)
+        if not bool(self.grid.inside(i, j)):
+            return -1
+        return int(self.labels[int(i), int(j)])
+
+    def geodesic_from(self, x_m: float, y_m: float, room_id: int, max_m: float) -> Callable[[float, float], float]:
+        """Distance (m) from (x, y) through the room's free space (walls block, furniture does not)."""
+        g = self.grid
+        ci, cj = g.to_cell(x_m, y_m)
+        ci, cj = int(ci), int(cj)
+        n = int(math.ceil(max_m / g.cell_m)) + 2
+        i0, i1, j0, j1 = max(0, ci - n), min(g.rows, ci + n + 1), max(0, cj - n), min(g.cols, cj + n + 1)
+        if i0 >= i1 or j0 >= j1:
+            return lambda x, y: math.inf
+        region = self.labels[i0:i1, j0:j1] == room_id
+        si, sj = ci - i0, cj - j0
+        if 0 <= si < region.shape[0] and 0 <= sj < region.shape[1]:
+            region[si, sj] = True   # an instance centre may sit on a wall-adjacent cell
+        else:
+            return lambda x, y: math.inf
+        phi = np.ones(region.shape)
+        phi[si, sj] = -1.0
+        try:
+            d = np.ma.filled(skfmm.distance(np.ma.MaskedArray(phi, mask=~region), dx=g.cell_m), np.inf)
+        except ValueError:
+            d = np.full(region.shape, np.inf)
+        d[~region] = np.inf
+        d[si, sj] = 0.0
+
+        def at(x: float, y: float) -> float:
+            i, j = g.to_cell(x, y)
+            i, j = int(i) - i0, int(j) - j0
+            if not (0 <= i < d.shape[0] and 0 <= j < d.shape[1]):
+                return math.inf
+            # Context centres may sit on a wall-adjacent or unlabelled cell: take the best neighbour.
+            win = d[max(0, i - 2):i + 3, max(0, j - 2):j + 3]
+            return float(win.min()) + 2 * g.cell_m if win.size and np.isfinite(win.min()) else math.inf
+
+        return at
+
+
+@dataclass
+class ExtrinsicResult:
+    accepted: bool
+    reason: str
+    viewpoint_xy: tuple[float, float] | None = None
+    context_ids: list[int] = field(default_factory=list)
+
+
+@dataclass
+class Candidate:
+    instance_id: int
+    intrinsic: IntrinsicCheck | None = None
+    rejected: Rejection | None = None
+    evidence: tuple | None = None
+    accepted: bool = False
+    detail: str = ""
+
+
+def _xy(inst: InstanceSummary) -> tuple[float, float]:
+    return float(inst.center_m[0]), float(inst.center_m[1])
+
+
+def _z(inst: InstanceSummary) -> float:
+    return float(inst.center_m[2])
+
+
+def instance_room(inst: InstanceSummary, rooms: RoomView | None) -> int:
+    if inst.room_id >= 0:
+        return inst.room_id
+    return rooms.room_at(*_xy(inst)) if rooms is not None else -1
+
+
+def check_extrinsic(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
+                    rooms: RoomView | None, cfg: VerifyConfig = VerifyConfig()) -> ExtrinsicResult:
+    """Steps 1-4 of the extrinsic check for one candidate against the current instance map."""
+    context_cats = [c for c in goal.context if c != goal.target]
+    if not context_cats:
+        return ExtrinsicResult(True, "the goal names no context objects")
+    room = instance_room(target, rooms)
+    tx, ty = _xy(target)
+    dist_fn: Callable[[float, float], float]
+    if rooms is not None and room >= 0:
+        dist_fn = rooms.geodesic_from(tx, ty, room, cfg.same_room_geodesic_m)
+    else:   # no wall-bounded room known: fall back to the straight-line distance
+        dist_fn = lambda x, y: math.hypot(x - tx, y - ty)  # noqa: E731
+    # Step 1: context instances co-located with the target.
+    by_cat: dict[str, list[tuple[float, InstanceSummary]]] = {c: [] for c in context_cats}
+    for inst in instances:
+        if inst.category not in by_cat or inst.id == target.id:
+            continue
+        if room >= 0 and instance_room(inst, rooms) not in (room, -1):
+            continue
+        d = dist_fn(*_xy(inst))
+        by_cat[inst.category].append((d, inst))
+    near = {c: sorted((p for p in v if p[0] <= cfg.same_room_geodesic_m), key=lambda p: p[0])
+            for c, v in by_cat.items()}
+    close_ids = [inst.id for v in near.values() for _, inst in v]
+    if not close_ids:
+        seen = sorted(c for c, v in by_cat.items() if v)
+        why = (f"no context instance within {cfg.same_room_geodesic_m:.1f} m in its room"
+               + (f" (seen farther: {', '.join(seen)})" if seen else f" (unseen: {', '.join(context_cats)})"))
+        return ExtrinsicResult(False, why)
+    # Steps 2-4: ground the relation triples on instances; the target category binds to the candidate.
+    effective = []
+    for rel in goal.relations:
+        ends = [rel.ref, rel.tgt]
+        if all(e == goal.target for e in ends):
+            continue
+        if any(e != goal.target and not _pool(near, by_cat, e, cfg) for e in ends):
+            continue    # an endpoint not observed (yet): not part of the effective relation set
+        effective.append(rel)
+    if not effective:
+        return ExtrinsicResult(True, "context co-located; no relation with observed endpoints to test",
+                               context_ids=close_ids)
+    cats = sorted({e for rel in effective for e in (rel.ref, rel.tgt) if e != goal.target})
+    pools = [_pool(near, by_cat, c, cfg) for c in cats]
+    room_test = room_mask_test(rooms.labels, rooms.grid, room) if rooms is not None and room >= 0 else None
+    best_sat, best_desc = -1, ""
+    for combo in itertools.product(*pools):
+        bind = dict(zip(cats, combo))
+        triples = []
+        for rel in effective:
+            r = target if rel.ref == goal.target else bind[rel.ref]
+            t = target if rel.tgt == goal.target else bind[rel.tgt]
+            triples.append(Triple(_xy(r), _z(r), _xy(t), _z(t), rel.rtype.value, rel.ref, rel.tgt))
+        res = check_triples(triples, room_test, cfg.tolerances)
+        if res.accepted:
+            ids = [bind[c].id for c in cats]
+            desc = ", ".join(f"{rel.tgt} {rel.rtype.value} {rel.ref}" for rel in effective)
+            return ExtrinsicResult(True, f"relations hold from one viewpoint: {desc}", res.viewpoint_xy, ids)
+        n = sum(res.satisfied)
+        if n > best_sat:
+            bad = [f"{rel.tgt} {rel.rtype.value} {rel.ref}" for rel, ok in zip(effective, res.satisfied) if not ok]
+            best_sat, best_desc = n, "; ".join(bad)
+    return ExtrinsicResult(False, f"no viewpoint satisfies every relation (failing: {best_desc})",
+                           context_ids=close_ids)
+
+
+def _pool(near: dict, by_cat: dict, cat: str, cfg: VerifyConfig) -> list[InstanceSummary]:
+    """Instances of a relation endpoint's category: co-located ones first, at most ``max_context_per_category``."""
+    if cat in near and near[cat]:
+        return [inst for _, inst in near[cat][:cfg.max_context_per_category]]
+    return [inst for _, inst in sorted(by_cat.get(cat, []), key=lambda p: p[0])[:cfg.max_context_per_category]]
+
+
+def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary]) -> tuple:
+    """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose."""
+    ctx = set(goal.context) - {goal.target}
+    return (tuple(round(v, 1) for v in target.center_m),
+            tuple(sorted((i.id, i.category, tuple(round(v, 1) for v in i.center_m))
+                         for i in instances if i.category in ctx)))
+
+
+def view_now(inst: InstanceSummary, step: int) -> View | None:
+    """The instance's view in the frame of ``step`` (None if it is not seen in that frame)."""
+    if inst.last_step == step and inst.last_bbox_xyxy_px is not None:
+        return View(step, tuple(inst.last_bbox_xyxy_px), float(inst.last_score))  # type: ignore[arg-type]
+    return None
+
+
+def best_view(inst: InstanceSummary) -> View | None:
+    """Latest view when known, else the best-scoring one."""
+    if inst.last_step >= 0:
+        return View(inst.last_step, tuple(inst.last_bbox_xyxy_px) if inst.last_bbox_xyxy_px else None,  # type: ignore[arg-type]
+                    float(inst.last_score))
+    if inst.best_step >= 0:
+        return View(inst.best_step, tuple(inst.best_bbox_xyxy_px) if inst.best_bbox_xyxy_px else None,  # type: ignore[arg-type]
+                    float(inst.best_score))
+    return None
+
+
+@dataclass
+class VerifyOutcome:
+    accepted: InstanceSummary | None = None
+    focus: InstanceSummary | None = None        # a candidate whose check is waiting for better views
+    candidates: int = 0
+    vqa_calls: int = 0
+    vqa_failures: int = 0
+
+
+class Verifier:
+    """Runs the pipeline over every candidate of a goal, step after step."""
+
+    def __init__(self, goal: ParsedGoal, options: PlannerOptions, cfg: VerifyConfig = VerifyConfig()):
+        self.goal = goal
+        self.options = options
+        self.cfg = cfg
+        self.records: dict[int, Candidate] = {}
+        self.accepted_id: int | None = None
+
+    @property
+    def baseline(self) -> bool:
+        return self.options.mode == "vlfm"
+
+    def rejections(self) -> list[Rejection]:
+        return [c.rejected for c in self.records.values() if c.rejected is not None]
+
+    def candidates(self, instances: Sequence[InstanceSummary]) -> list[InstanceSummary]:
+        cands = [i for i in instances if i.category == self.goal.target]
+        if self.options.verify_category or self.baseline:
+            cands = [i for i in cands if i.confirmed]
+        return sorted(cands, key=lambda i: (-i.best_score, i.id))
+
+    def reject(self, rec: Candidate, inst: InstanceSummary, reason: str, step: int, evidence: tuple | None) -> None:
+        rec.rejected = Rejection(instance_id=inst.id, category=inst.category, reason=reason[:500], step=step)
+        rec.evidence = evidence
+
+    def step(self, step: int, instances: Sequence[InstanceSummary], rooms: RoomView | None, ask: Ask | None
+             ) -> VerifyOutcome:
+        out = VerifyOutcome()
+        by_id = {i.id: i for i in instances}
+        if self.accepted_id is not None:
+            if self.accepted_id in by_id:
+                out.accepted = by_id[self.accepted_id]
+                return out
+            self.accepted_id = None     # merged away by the mapper: verify again
+        cands = self.candidates(instances)
+        out.candidates = len(cands)
+        budget = self.cfg.max_vqa_per_step
+        for inst in cands:
+            rec = self.records.setdefault(inst.id, Candidate(inst.id))
+            if self.baseline:           # VLFM: stop at the first confirmed detection of the category
+                return self._accept(rec, inst, out, "vlfm: first confirmed detection of the category")
+            if rec.rejected is not None:
+                if rec.evidence is None:            # final (intrinsic) rejection
+                    continue
+                ev = evidence_of(inst, self.goal, instances)
+                if ev == rec.evidence:
+                    continue
+                rec.rejected = None                 # new evidence: judge the relations again
+            if self.options.verify_intrinsic and self.goal.questions:
+                if rec.intrinsic is None:
+                    first = best_view(inst)
+                    if first is None:
+                        continue
+                    rec.intrinsic = IntrinsicCheck(list(self.goal.questions), first, self.cfg.defer_frames,
+                                                   self.cfg.max_requeries, self.cfg.unknown_fails)
+                chk = rec.intrinsic
+                chk.observe(step, view_now(inst, step))
+                while chk.state is IntrinsicState.ASKING and budget > 0 and ask is not None:
+                    pend = chk.pending()
+                    assert pend is not None
+                    view, questions = pend
+                    verdicts = []
+                    for q in questions:
+                        v = ask(inst, view, q)
+                        out.vqa_calls += 1
+                        budget -= 1
+                        if v is None:
+                            out.vqa_failures += 1
+                        verdicts.append(v if v is not None else Verdict.UNKNOWN)
+                    chk.submit(verdicts)
+                if chk.state is IntrinsicState.FAILED:
+                    self.reject(rec, inst, f"intrinsic: {chk.reason}", step, None)
+                    continue
+                if chk.state is not IntrinsicState.PASSED:
+                    if out.focus is None:
+                        out.focus = inst
+                    continue
+            if self.options.verify_extrinsic:
+                ev = evidence_of(inst, self.goal, instances)
+                res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
+                if not res.accepted:
+                    self.reject(rec, inst, f"extrinsic: {res.reason}", step, ev)
+                    continue
+                return self._accept(rec, inst, out, f"extrinsic: {res.reason}")
+            return self._accept(rec, inst, out, "passed the enabled checks")
+        return out
+
+    def _accept(self, rec: Candidate, inst: InstanceSummary, out: VerifyOutcome, detail: str) -> VerifyOutcome:
+        rec.accepted = True
+        rec.detail = detail
+        self.accepted_id = inst.id
+        out.accepted = inst
+        return out
