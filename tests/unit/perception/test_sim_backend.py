@@ -1,0 +1,160 @@
+"""The sim backend on synthetic simulator-style frames: matching, misses, confusions, masks, similarity."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.perception.backends.base import FrameInput
+from services.perception.goals import GoalSpec
+
+from perception_synth import make_goal, make_scene
+
+
+
+def _frame(scene, step=0, episode="ep0"):
+    return FrameInput("r0", episode, step, scene.rgb, scene.ids, scene.objects)
+
+
+def _spec(target, context, caption="x", mode="contextnav"):
+    return GoalSpec.from_active(make_goal(target, context, caption, mode=mode))
+
+
+def test_open_vocabulary_labels_are_prompts(sim_backend):
+    scene = make_scene([("couch", "red", (20, 200, 200, 320)), ("dining table", "brown", (250, 250, 400, 330)),
+                        ("coffee table", "brown", (420, 300, 560, 360)), ("television", "black", (300, 40, 420, 120))])
+    goal = _spec("sofa", ["coffee table", "tv"])
+    res = sim_backend().perceive([(_frame(scene), goal)])[0]
+    got = {c.label: c for c in res.candidates}
+    assert set(got) == {"sofa", "coffee table", "tv"}
+    # Each label sits on the right object: the couch, the coffee table (not the dining table), the tv.
+    assert scene.ids[got["sofa"].mask].min() == 1
+    assert set(np.unique(scene.ids[got["coffee table"].mask])) == {3}
+    assert set(np.unique(scene.ids[got["tv"].mask])) == {4}
+    assert all(c.confirmed and c.confirm_source == "sim" and 0.45 <= c.score <= 1 for c in res.candidates)
+    assert set(res.timings_ms) == {"detect_ms", "segment_ms", "confirm_ms", "similarity_ms"}
+
+
+def test_masks_are_eroded_and_boxes_tight(sim_backend):
+    scene = make_scene([("bed", "white", (100, 100, 300, 300))])
+    res = sim_backend(sim_erosion_px=2).perceive([(_frame(scene), _spec("bed", []))])[0]
+    (c,) = res.candidates
+    assert c.bbox_xyxy_px == [102.0, 102.0, 298.0, 298.0]
+    assert int(c.mask.sum()) == 196 * 196
+
+
+def test_min_area_hides_tiny_objects(sim_backend):
+    scene = make_scene([("vase", "blue", (10, 10, 16, 16)), ("vase", "red", (100, 100, 140, 140))])
+    res = sim_backend(sim_min_area_px=60, sim_erosion_px=0).perceive([(_frame(scene), _spec("vase", []))])[0]
+    assert len(res.candidates) == 1 and res.candidates[0].bbox_xyxy_px == [100.0, 100.0, 140.0, 140.0]
+
+
+def _random_scenes(n, seed=1, w=160, h=120):
+    rng = np.random.default_rng(seed)
+    cats = ["chair", "bed", "sofa", "lamp", "plant", "table"]
+    colours = ["white", "red", "blue", "green", "brown"]
+    for i in range(n):
+        objs = []
+        for k in range(8):
+            x0, y0 = int(rng.integers(0, w - 30)), int(rng.integers(0, h - 30))
+            objs.append((cats[k % len(cats)], colours[int(rng.integers(len(colours)))],
+                         (x0, y0, x0 + int(rng.integers(12, 30)), y0 + int(rng.integers(12, 30)))))
+        yield make_scene(objs, h=h, w=w, seed=i)
+
+
+def test_recall_and_configured_miss_rate(sim_backend):
+    goal = _spec("chair", ["bed", "sofa", "lamp", "plant", "table"])
+    full = sim_backend(sim_miss_rate=0.0, sim_erosion_px=0, sim_min_area_px=20)
+    lossy = sim_backend(sim_miss_rate=0.2, sim_erosion_px=0, sim_min_area_px=20)
+    visible = found = found_lossy = 0
+    for step, scene in enumerate(_random_scenes(250)):
+        f = _frame(scene, step=step)
+        areas = np.bincount(scene.ids.ravel(), minlength=9)
+        vis = {o.instance_id for o in scene.objects if areas[o.instance_id] >= 20}
+        a = full.perceive([(f, goal)])[0]
+        b = lossy.perceive([(f, goal)])[0]
+        got = {int(np.bincount(scene.ids[c.mask]).argmax()) for c in a.candidates}
+        visible += len(vis)
+        found += len(got & vis)
+        found_lossy += len(b.candidates)
+    assert visible > 1500
+    assert found / visible >= 0.99
+    miss = 1.0 - found_lossy / found
+    assert abs(miss - 0.2) <= 0.02, miss
+
+
+def test_misses_are_deterministic_per_episode_and_step(sim_backend):
+    scene = next(_random_scenes(1))
+    goal = _spec("chair", ["bed", "sofa", "lamp", "plant", "table"])
+    be = sim_backend(sim_miss_rate=0.5, sim_min_area_px=5)
+    runs = [[c.bbox_xyxy_px for c in be.perceive([(_frame(scene, step=s), goal)])[0].candidates]
+            for s in (3, 3, 4, 5, 6, 7)]
+    assert runs[0] == runs[1]
+    assert any(r != runs[0] for r in runs[2:])
+
+
+def test_label_confusion_with_similar_categories(sim_backend):
+    scene = make_scene([("armchair", "red", (50, 50, 200, 200)), ("toilet", "white", (300, 50, 400, 200))])
+    goal = _spec("sofa", [])
+    assert sim_backend(sim_confusion_rate=0.0).perceive([(_frame(scene), goal)])[0].candidates == []
+    res = sim_backend(sim_confusion_rate=1.0, sim_confusion_min_similarity=0.5).perceive([(_frame(scene), goal)])[0]
+    # The armchair (similar to "sofa") is reported as a sofa; the toilet (unrelated) never is.
+    assert [c.label for c in res.candidates] == ["sofa"]
+    assert set(np.unique(scene.ids[res.candidates[0].mask])) == {1}
+
+
+def test_similarity_follows_the_caption(sim_backend):
+    scene = make_scene([("dresser", "white", (40, 100, 200, 300)), ("chair", "red", (400, 200, 500, 320))])
+    be = sim_backend()
+    caption = "the white dresser with a mirror on top, next to the bed"
+    res = be.perceive([(_frame(scene), _spec("dresser", ["bed", "mirror"], caption))])[0]
+    sim = res.similarity
+    assert sim.shape == scene.ids.shape and sim.dtype == np.float32
+    assert 0.0 <= sim.min() and sim.max() <= 1.0
+    dresser, chair, bg = sim[scene.ids == 1].mean(), sim[scene.ids == 2].mean(), sim[scene.ids == 0].mean()
+    assert dresser > bg and dresser > chair + 0.2
+    # vlfm mode: the caption is the bare category; a white dresser still scores high.
+    spec = _spec("dresser", ["bed"], caption, mode="vlfm")
+    assert spec.caption == "dresser"
+
+
+@pytest.mark.parametrize("colour,other", [("white", "red"), ("black", "yellow"), ("red", "blue"),
+                                          ("blue", "orange"), ("green", "pink"), ("yellow", "purple"),
+                                          ("orange", "blue"), ("brown", "white"), ("pink", "green"),
+                                          ("purple", "yellow"), ("gray", "red"), ("beige", "blue")])
+def test_colour_answers_from_pixels(sim_backend, colour, other):
+    from services.common.messages import AttributeType, Verdict, verdict_of_score
+
+    scene = make_scene([("dresser", colour, (200, 150, 400, 350))])
+    be = sim_backend()
+    f = _frame(scene)
+    m = scene.ids == 1
+    yes = be.attribute(f, m, f"Is the dresser {colour}?", AttributeType.COLOR, colour)
+    no = be.attribute(f, m, f"Is the dresser {other}?", AttributeType.COLOR, other)
+    assert verdict_of_score(yes.score_0_15) is Verdict.YES, yes
+    assert verdict_of_score(no.score_0_15) is Verdict.NO, no
+    # The colour may come from the question alone.
+    assert verdict_of_score(be.attribute(f, m, f"Is it {colour}?", None, None).score_0_15) is Verdict.YES
+
+
+def test_colour_unknown_when_small_dark_or_truncated(sim_backend):
+    from services.common.messages import AttributeType, Verdict, verdict_of_score
+
+    be = sim_backend()
+    small = make_scene([("vase", "red", (300, 200, 310, 210))])
+    dark = make_scene([("dresser", "white", (200, 150, 400, 350))], shade=(0.06, 0.08))
+    cut = make_scene([("dresser", "red", (0, 100, 200, 479))])
+    for scene, why in ((small, "below"), (dark, "dark"), (cut, "border")):
+        ans = be.attribute(_frame(scene), scene.ids == 1, "Is it blue?", AttributeType.COLOR, "blue")
+        assert verdict_of_score(ans.score_0_15) is Verdict.UNKNOWN, (why, ans)
+        assert any(why in w for w in ans.warnings)
+
+
+def test_category_confirmation_and_box_segmentation(sim_backend):
+    scene = make_scene([("couch", "red", (50, 50, 300, 300)), ("lamp", "white", (320, 40, 360, 200))])
+    be = sim_backend()
+    f = _frame(scene)
+    assert be.confirm(f, scene.ids == 1, "sofa").probability >= 0.9
+    assert be.confirm(f, scene.ids == 1, "bed").probability <= 0.1
+    m = be.segment_box(f, [40.0, 40.0, 310.0, 310.0])
+    assert set(np.unique(scene.ids[m])) == {1}
