@@ -25,6 +25,7 @@ from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from services.common.codec import CodecError, Encoding, decode, encode
+from services.common.keys import is_lossy
 from services.common.messages import Message
 
 log = logging.getLogger(__name__)
@@ -151,17 +152,11 @@ class Publisher:
             pass
 
 
-class Subscription(Generic[M]):
-    """Typed subscriber backed by a bounded queue.
+class _QueuedSamples:
+    """A Zenoh subscriber whose callback only copies samples into a bounded queue."""
 
-    ``drop_oldest=True`` (frames) keeps the newest samples when the consumer falls behind;
-    ``drop_oldest=False`` (reliable channels) keeps the oldest and counts the overflow, which a sized
-    queue should never see.
-    """
-
-    def __init__(self, session: zenoh.Session, key: str, model: type[M], maxsize: int, drop_oldest: bool):
+    def __init__(self, session: zenoh.Session, key: str, maxsize: int, drop_oldest: bool):
         self.key = key
-        self.model = model
         self.maxsize = maxsize
         self.drop_oldest = drop_oldest
         self.counts = Counts()
@@ -185,6 +180,51 @@ class Subscription(Generic[M]):
             self._q.append(item)
             self._cv.notify()
 
+    def _pop(self, timeout_s: float | None) -> tuple[str, bytes, float] | None:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._cv:
+            while not self._q:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                self._cv.wait(remaining)
+            item = self._q.popleft()
+            self._m_depth.set(len(self._q))
+            return item
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except zenoh.ZError:
+            pass
+
+
+class RawSubscription(_QueuedSamples):
+    """Undecoded samples ``(key, payload, received_s)``: for recorders and bridges."""
+
+    def get(self, timeout_s: float | None = None) -> tuple[str, bytes, float] | None:
+        item = self._pop(timeout_s)
+        if item is not None:
+            self.counts.received += 1
+            self._m_recv.inc()
+        return item
+
+
+class Subscription(_QueuedSamples, Generic[M]):
+    """Typed subscriber backed by a bounded queue.
+
+    ``drop_oldest=True`` (frames) keeps the newest samples when the consumer falls behind;
+    ``drop_oldest=False`` (reliable channels) keeps the oldest and counts the overflow, which a sized
+    queue should never see.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, model: type[M], maxsize: int, drop_oldest: bool):
+        self.model = model
+        super().__init__(session, key, maxsize, drop_oldest)
+
     def _decode(self, item: tuple[str, bytes, float]) -> Received[M] | None:
         key, payload, t = item
         try:
@@ -203,14 +243,10 @@ class Subscription(Generic[M]):
         """Next valid message, or None on timeout. Malformed ones are skipped (and counted)."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
-            with self._cv:
-                while not self._q:
-                    remaining = None if deadline is None else deadline - time.monotonic()
-                    if remaining is not None and remaining <= 0:
-                        return None
-                    self._cv.wait(remaining)
-                item = self._q.popleft()
-                self._m_depth.set(len(self._q))
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            item = self._pop(remaining)
+            if item is None:
+                return None
             got = self._decode(item)
             if got is not None:
                 return got
@@ -236,15 +272,6 @@ class Subscription(Generic[M]):
             if got is not None:
                 out[k] = got
         return out
-
-    def __len__(self) -> int:
-        return len(self._q)
-
-    def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except zenoh.ZError:
-            pass
 
 
 class QueryableServer(Generic[M]):
@@ -408,6 +435,9 @@ class Bus:
     def subscribe(self, key: str, model: type[M], maxsize: int = 64, drop_oldest: bool = False) -> Subscription[M]:
         return self._own(Subscription(self._s(), key, model, maxsize, drop_oldest))
 
+    def subscribe_raw(self, key: str, maxsize: int = 1024, drop_oldest: bool = False) -> RawSubscription:
+        return self._own(RawSubscription(self._s(), key, maxsize, drop_oldest))
+
     def queryable(self, key: str, model: type[M], handler: Callable[..., tuple[Message, dict | None]],
                   workers: int = 1) -> QueryableServer[M]:
         return self._own(QueryableServer(self._s(), key, model, handler, workers))
@@ -436,7 +466,12 @@ class Bus:
 
     def put(self, key: str, msg: Message, arrays: dict[str, np.ndarray] | None = None) -> None:
         """One-off put without a declared publisher (control messages)."""
-        self._s().put(key, encode(msg, arrays), congestion_control=zenoh.CongestionControl.BLOCK)
+        self.put_raw(key, encode(msg, arrays))
+
+    def put_raw(self, key: str, payload: bytes) -> None:
+        """Publish bytes on any key with that key's QoS (DROP for frames and layers, else BLOCK)."""
+        cc = zenoh.CongestionControl.DROP if is_lossy(key) else zenoh.CongestionControl.BLOCK
+        self._s().put(key, payload, congestion_control=cc)
 
     # ---- state --------------------------------------------------------------------------------
     def connected(self) -> bool:

@@ -96,3 +96,12 @@ def robot_of(key: str) -> str:
     if len(parts) < 3 or parts[0] != ROOT:
         raise ValueError(f"key {key!r} is not in the {ROOT}/{{robot}}/... namespace")
     return validate_robot(parts[1])
+
+
+# Streams that tolerate loss (congestion control DROP); everything else is BLOCK + reliable.
+_LOSSY_SUFFIXES = ("/frames", "/sim/truth") + tuple(f"/map/{layer}" for layer in MAP_LAYERS)
+
+
+def is_lossy(key: str) -> bool:
+    """True for keys published with congestion control DROP (frames, ground truth, full map layers)."""
+    return str(key).endswith(_LOSSY_SUFFIXES)
