@@ -134,3 +134,29 @@ def test_router_config_loads_in_zenoh():
 
     for cfg in DEPLOY.glob("*.json5"):
         zenoh.Config.from_file(str(cfg))
+
+
+def _secure_router(text: str, port: int):
+    import zenoh
+
+    conf = zenoh.Config.from_json5(text)
+    # Same ACL, but plain loopback TCP and no TLS/auth files: what is checked here is the ACL itself.
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("transport/link/tls", "{}")
+    conf.insert_json5("transport/auth/usrpwd", "{}")
+    return zenoh.open(conf)
+
+
+def test_secure_router_acl_is_accepted_by_zenoh_and_a_typo_is_not():
+    import socket
+
+    import zenoh
+
+    text = (DEPLOY / "zenoh-router-secure.json5").read_text()
+    assert '"cnav/**"' in text and "default_permission: \"deny\"" in text and "enable_mtls: true" in text
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    _secure_router(text, port).close()
+    with pytest.raises(zenoh.ZError):
+        _secure_router(text.replace('"put", "delete"', '"putt", "delete"'), port).close()
