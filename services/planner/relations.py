@@ -112,9 +112,9 @@ def anchors_of(ref_xy: np.ndarray, tgt_xy: np.ndarray) -> np.ndarray:
     ref_xy = np.asarray(ref_xy, dtype=np.float64).reshape(-1, 2)
     tgt_xy = np.asarray(tgt_xy, dtype=np.float64).reshape(-1, 2)
     mids = 0.5 * (ref_xy + tgt_xy)
-    # Distinct centres: an instance in several triples counts once in the centroid (0.1 mm rounding).
-    seen = {(round(float(x), 4), round(float(y), 4)) for x, y in np.concatenate((ref_xy, tgt_xy))}
-    centroid = np.array(sorted(seen), dtype=np.float64).mean(axis=0, keepdims=True)
+    # Distinct centres: an instance in several triples counts once in the centroid.
+    distinct = set(map(tuple, ref_xy.tolist())) | set(map(tuple, tgt_xy.tolist()))
+    centroid = np.array(list(distinct), dtype=np.float64).mean(axis=0, keepdims=True)
     return np.concatenate((mids, centroid))
 
 
@@ -125,51 +125,53 @@ def predicate_table(codes: np.ndarray, viewpoints_xy: np.ndarray, ref_xy: np.nda
     ``codes`` (T,) index :data:`RELATION_TYPES`; ``viewpoints_xy`` (V, 2); ``ref_xy``/``tgt_xy`` (T, 2)
     metres; ``ref_z``/``tgt_z`` (T,) metres. A viewpoint within 1 mm of a reference has no defined
     frame and satisfies no viewpoint-dependent predicate there.
+
+    With ``d = c_r - v`` and ``q = c_t - v``, the frame of Sec. 3.4 gives ``x~(t) = <q, d>/|d|`` and
+    ``y~(t) = (d x q)/|d|`` (reference at ``x~ = |d|``, ``y~ = 0``); every predicate is evaluated in
+    those terms multiplied through by ``|d|``, which saves the normalisation and the atan2.
     """
     codes = np.asarray(codes).reshape(-1)
     v = np.asarray(viewpoints_xy, dtype=np.float64)
-    r = np.asarray(ref_xy, dtype=np.float64).reshape(-1, 2)
-    t = np.asarray(tgt_xy, dtype=np.float64).reshape(-1, 2)
-    dz = np.asarray(tgt_z, dtype=np.float64).reshape(-1) - np.asarray(ref_z, dtype=np.float64).reshape(-1)
+    r = np.asarray(ref_xy, dtype=np.float64).reshape(-1, 2).tolist()
+    t = np.asarray(tgt_xy, dtype=np.float64).reshape(-1, 2).tolist()
+    dz = (np.asarray(tgt_z, dtype=np.float64).reshape(-1) - np.asarray(ref_z, dtype=np.float64).reshape(-1)).tolist()
     out = np.empty((codes.shape[0], v.shape[0]), dtype=bool)
+    vx, vy = v[:, 0], v[:, 1]
     eps = tol.position_m
     tan_b = math.tan(tol.bearing_rad)
-    vx, vy = v[:, 0], v[:, 1]
-    for k in range(codes.shape[0]):
-        name = RELATION_TYPES[int(codes[k])]
-        if name == "near":         # viewpoint independent
-            out[k] = math.hypot(t[k, 0] - r[k, 0], t[k, 1] - r[k, 1]) <= tol.near_m
+    for k, code in enumerate(codes.tolist()):
+        (rx, ry), (tx, ty) = r[k], t[k]
+        if code == 4:      # near: viewpoint independent
+            out[k] = math.hypot(tx - rx, ty - ry) <= tol.near_m
             continue
-        if name == "above":        # the target is higher than the reference
+        if code == 5:      # above: the target is higher than the reference
             out[k] = dz[k] >= tol.height_m
             continue
-        if name == "below":        # the reference is higher than the target
+        if code == 6:      # below: the reference is higher than the target
             out[k] = -dz[k] >= tol.height_m
             continue
-        # Local frame at every viewpoint: u_x from v towards the reference, u_y = u_x rotated +90 deg.
-        dx = r[k, 0] - vx
-        dy = r[k, 1] - vy
-        dist_r = np.sqrt(dx * dx + dy * dy)
-        ok = dist_r > 1e-3
-        inv = 1.0 / np.maximum(dist_r, 1e-3)
-        ux, uy = dx * inv, dy * inv
-        qx = t[k, 0] - vx
-        qy = t[k, 1] - vy
-        if name == "left":         # y~(t) - y~(r) >= eps, with y~(r) = 0
-            val = (qy * ux - qx * uy) >= eps
-        elif name == "right":
-            val = (qx * uy - qy * ux) >= eps
+        dx = rx - vx
+        dy = ry - vy
+        qx = tx - vx
+        qy = ty - vy
+        d2 = dx * dx + dy * dy
+        dist = np.sqrt(d2)
+        y_s = qy * dx - qx * dy                  # y~(t) |d|: positive = to the viewer's left
+        if code == 0:      # left: y~(t) - y~(r) >= eps
+            val = y_s >= eps * dist
+        elif code == 1:    # right: y~(r) - y~(t) >= eps
+            val = y_s <= -eps * dist
         else:
-            xt = qx * ux + qy * uy                 # x~(t); x~(r) = dist_r
-            yt = qy * ux - qx * uy
-            # |b(t~)| <= eps_theta  <=>  x~ > 0 and |y~| <= tan(eps_theta) x~ (no atan2 needed).
-            val = np.abs(yt) <= tan_b * xt
-            if name == "front":    # between the viewer and the reference
-                val &= xt <= dist_r - eps
-            else:                  # behind: beyond the reference
-                val &= xt >= dist_r + eps
-            val &= xt > 0.0
-        out[k] = val & ok
+            x_s = qx * dx + qy * dy              # x~(t) |d|
+            # |b(t~)| <= eps_theta  <=>  x~ > 0 and |y~| <= tan(eps_theta) x~
+            val = np.abs(y_s) <= tan_b * x_s
+            val &= x_s > 0.0
+            if code == 2:  # front: x~(t) <= x~(r) - eps, i.e. between the viewer and the reference
+                val &= x_s <= d2 - eps * dist
+            else:          # behind: x~(t) >= x~(r) + eps, beyond the reference
+                val &= x_s >= d2 + eps * dist
+        val &= d2 > 1e-6
+        out[k] = val
     return out
 
 

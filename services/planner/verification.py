@@ -60,37 +60,55 @@ class RoomView:
         return int(self.labels[int(i), int(j)])
 
     def geodesic_from(self, x_m: float, y_m: float, room_id: int, max_m: float) -> Callable[[float, float], float]:
-        """Distance (m) from (x, y) through the room's free space (walls block, furniture does not)."""
+        """Distance (m) from (x, y) through the room's free space (walls block, furniture does not).
+
+        A point in straight-line sight inside the room is at its Euclidean distance; only when the
+        segment leaves the room (an L-shaped room, a partition) is fast marching run, once, lazily.
+        """
         g = self.grid
-        ci, cj = g.to_cell(x_m, y_m)
-        ci, cj = int(ci), int(cj)
-        n = int(math.ceil(max_m / g.cell_m)) + 2
-        i0, i1, j0, j1 = max(0, ci - n), min(g.rows, ci + n + 1), max(0, cj - n), min(g.cols, cj + n + 1)
-        if i0 >= i1 or j0 >= j1:
-            return lambda x, y: math.inf
-        region = self.labels[i0:i1, j0:j1] == room_id
-        si, sj = ci - i0, cj - j0
-        if 0 <= si < region.shape[0] and 0 <= sj < region.shape[1]:
-            region[si, sj] = True   # an instance centre may sit on a wall-adjacent cell
-        else:
-            return lambda x, y: math.inf
-        phi = np.ones(region.shape)
-        phi[si, sj] = -1.0
-        try:
-            d = np.ma.filled(skfmm.distance(np.ma.MaskedArray(phi, mask=~region), dx=g.cell_m), np.inf)
-        except ValueError:
-            d = np.full(region.shape, np.inf)
-        d[~region] = np.inf
-        d[si, sj] = 0.0
+        region_cache: dict[str, object] = {}
+
+        def fmm() -> tuple[np.ndarray, int, int]:
+            if "d" not in region_cache:
+                ci, cj = (int(v) for v in g.to_cell(x_m, y_m))
+                n = int(math.ceil(max_m / g.cell_m)) + 2
+                i0, i1 = max(0, ci - n), min(g.rows, ci + n + 1)
+                j0, j1 = max(0, cj - n), min(g.cols, cj + n + 1)
+                region = self.labels[i0:i1, j0:j1] == room_id
+                si, sj = ci - i0, cj - j0
+                d = np.full(region.shape, np.inf)
+                if 0 <= si < region.shape[0] and 0 <= sj < region.shape[1]:
+                    region[si, sj] = True   # an instance centre may sit on a wall-adjacent cell
+                    phi = np.ones(region.shape)
+                    phi[si, sj] = -1.0
+                    try:
+                        d = np.ma.filled(skfmm.distance(np.ma.MaskedArray(phi, mask=~region), dx=g.cell_m), np.inf)
+                    except ValueError:
+                        pass
+                    d[~region] = np.inf
+                    d[si, sj] = 0.0
+                region_cache["d"] = (d, i0, j0)
+            return region_cache["d"]  # type: ignore[return-value]
 
         def at(x: float, y: float) -> float:
-            i, j = g.to_cell(x, y)
-            i, j = int(i) - i0, int(j) - j0
-            if not (0 <= i < d.shape[0] and 0 <= j < d.shape[1]):
+            straight = math.hypot(x - x_m, y - y_m)
+            if straight > max_m:
+                return straight            # geodesic is never shorter than straight-line
+            # Sight line through the room (end cells excluded: centres may sit on unlabelled cells).
+            n = max(2, int(math.ceil(straight / g.cell_m)))
+            ts = np.linspace(0.0, 1.0, n + 1)[1:-1]
+            i, j = g.to_cell(x_m + ts * (x - x_m), y_m + ts * (y - y_m))
+            ok = g.inside(i, j)
+            if ok.all() and (self.labels[i, j] == room_id).mean() >= 0.9:
+                return straight
+            d, i0, j0 = fmm()
+            ci, cj = (int(v) for v in g.to_cell(x, y))
+            ci, cj = ci - i0, cj - j0
+            if not (0 <= ci < d.shape[0] and 0 <= cj < d.shape[1]):
                 return math.inf
-            # Context centres may sit on a wall-adjacent or unlabelled cell: take the best neighbour.
-            win = d[max(0, i - 2):i + 3, max(0, j - 2):j + 3]
-            return float(win.min()) + 2 * g.cell_m if win.size and np.isfinite(win.min()) else math.inf
+            win = d[max(0, ci - 2):ci + 3, max(0, cj - 2):cj + 3]
+            best = float(win.min()) if win.size else math.inf
+            return best + 2 * g.cell_m if math.isfinite(best) else math.inf
 
         return at
 
