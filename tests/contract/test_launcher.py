@@ -38,6 +38,35 @@ def _alive(pid: int) -> bool:
     return not (stat.exists() and stat.read_text().split(")")[-1].split()[0] == "Z")
 
 
+def _listening(pids: list[int]) -> list[tuple[int, str, int]]:
+    """(pid, local address, port) of every TCP listening socket owned by ``pids`` (from /proc)."""
+    inodes: dict[str, int] = {}
+    for pid in pids:
+        fd_dir = Path(f"/proc/{pid}/fd")
+        for fd in fd_dir.iterdir() if fd_dir.exists() else []:
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes[target[8:-1]] = pid
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            cols = line.split()
+            local, state, inode = cols[1], cols[3], cols[9]
+            if state != "0A" or inode not in inodes:  # 0A = LISTEN
+                continue
+            addr_hex, port_hex = local.split(":")
+            if len(addr_hex) == 8:
+                addr = socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr_hex)[::-1])
+            else:
+                raw = bytes.fromhex(addr_hex)
+                addr = socket.inet_ntop(socket.AF_INET6, b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4)))
+            found.append((inodes[inode], addr, int(port_hex, 16)))
+    return found
+
+
 def _cli(*args: str, timeout: float = 200) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "contextnav.cli", *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=timeout)
@@ -62,6 +91,11 @@ def test_up_detach_health_and_down(tmp_path):
             assert body["ready"] is True and body["checks"]["bus"] is True and body["service"] == svc
             metrics = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=5)
             assert metrics.status_code == 200 and "cnav_http_requests_total" in metrics.text
+        # Nothing listens beyond loopback by default.
+        sockets = _listening([p["pid"] for p in stack["procs"]])
+        assert len(sockets) >= len(START_ORDER) + 1
+        wide = [s for s in sockets if s[1] not in ("127.0.0.1", "::1")]
+        assert not wide, f"sockets bound beyond loopback: {wide}"
         # A second `up` on the same run dir is refused with one line.
         again = _cli("up", "--detach", "--run-dir", str(run_dir), "--port-offset", str(off), timeout=60)
         assert again.returncode == 2 and "already" in again.stderr and "Traceback" not in again.stderr
