@@ -1,0 +1,839 @@
+"""The embedded, deterministic parser backend: spaCy tokens + lexicons + linear rules.
+
+Pipeline over the caption's words (see :mod:`services.llm_parser.nlp`):
+
+1. frame-relative position phrases ("on the left side of the image", "in the background");
+2. colour spans ("dark brown", "black and white", "blue with white accents") and shape words;
+3. object mentions by longest match against the category lexicon (lemmas, so plurals match), plus the
+   target string itself and pronouns ("it", "its") that stand for the target;
+4. relation phrases ("on top of", "next to", "to the left of", "between ... and ...") with their object
+   (the mention after the phrase) and subject (the mention the phrase attaches to: the nearest one
+   before it in the clause, the antecedent of "which"/"that", the sentence head after a comma, or the
+   mention after a fronted phrase such as "Next to the bed is a lamp");
+5. attributes: a colour/shape attaches to the noun it precedes ("a white sofa") or, predicatively, to
+   the mention before a copula ("the sofa is grey", "its color is white"); only the target's count.
+
+Relations mean "tgt is rtype of ref". Nothing is invented: every object comes from a span of the text.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from services.common.messages import Intrinsic, ParsedGoal, Relation, RelationType
+from services.llm_parser import lexicon as lx
+from services.llm_parser.goal_text import GoalText
+from services.llm_parser.nlp import Word, words_of
+from services.llm_parser.questions import template_questions
+
+NAME = "rules"
+
+PRONOUNS = frozenset({"it", "its", "itself", "they", "them", "their"})
+RELATIVE = frozenset({"which", "that", "who", "whose"})
+WITH_MARKERS = frozenset({"with", "has", "have", "having", "featuring", "holding", "holds", "supporting",
+                          "supports", "carrying", "carries", "bearing"})
+CLAUSE_CONJ = frozenset({"and", "but", "while", "whereas", "or"})
+SENT_END = frozenset({".", "!", "?", ";"})
+# Words that may sit between a fronted phrase and its subject ("Next to the bed there is a lamp").
+FRONTED_FILLER = frozenset({",", "there", "is", "are", "'s", "was", "were", "sits", "sit", "stands", "stand",
+                            "hangs", "hang", "lies", "lie", "rests", "rest", "you", "can", "could", "see",
+                            "we", "one", "find", "will", "'ll", "may", "might", "notice", "spot", "placed",
+                            "a", "an", "the", "some", "two", "three", "several", "another", "also", "stood",
+                            "hung", "located", "positioned", "situated", "sitting", "standing", "hanging",
+                            "resting", "lying", "be", "should", "appears", "appear"})
+DETERMINERS = frozenset({"a", "an", "the", "this", "that", "these", "those", "some", "two", "three", "four",
+                         "five", "several", "many", "few", "another", "other", "each", "both", "either",
+                         "one", "its", "his", "her", "their", "my", "your", "our", "any", "all", "pair",
+                         "couple", "of", "small", "large", "big", "tiny", "little", "tall", "short", "long",
+                         "wide", "narrow", "low", "high", "huge", "medium", "same", "single", "double",
+                         "old", "new", "modern", "vintage", "antique", "simple", "plain", "fancy", "cozy",
+                         "nice", "beautiful", "decorative", "framed", "potted", "open", "closed", "empty",
+                         "full", "main", "second", "first", "third", "nearby", "neat", "striped", "patterned",
+                         "floral", "soft", "fluffy", "comfortable", "sturdy", "slim", "thin", "thick", "heavy"})
+
+# Relation phrases: words -> (rtype | "between", passive). Passive phrases swap roles
+# ("X topped with Y": Y above X; "X flanked by Y": Y near X).
+_REL: dict[tuple[str, ...], tuple[str, bool]] = {}
+
+
+def _add(rtype: str, *phrases: str, passive: bool = False) -> None:
+    for p in phrases:
+        _REL[tuple(p.split())] = (rtype, passive)
+
+
+_add("above", "on top of", "on the top of", "at the top of", "atop", "on", "onto", "upon", "above", "over",
+     "on top", "up on", "resting on", "sitting on", "perched on", "hanging over", "hanging above",
+     "mounted above", "mounted over", "hung above", "hung over", "placed on", "set on", "standing on")
+_add("above", "topped with", "topped by", "covered with", "covered by", "covered in", passive=True)
+_add("below", "under", "underneath", "beneath", "below", "under neath", "hanging from", "tucked under")
+_add("near", "next to", "beside", "besides", "by", "near", "nearby", "near to", "close to", "closest to",
+     "nearest to", "adjacent to", "alongside", "along", "around", "against", "at", "by the side of",
+     "at the side of", "on the side of", "on either side of", "on both sides of", "on each side of",
+     "at the foot of", "at the end of", "at the head of", "at the bottom of", "across from", "opposite",
+     "opposite to", "opposite of", "facing", "right by", "neighboring", "neighbouring", "not far from",
+     "a few steps from", "within reach of", "to the side of", "next door to")
+_add("near", "flanked by", "surrounded by", "accompanied by", "framed by", passive=True)
+for _side in ("left", "right"):
+    _add(_side, f"to the {_side} of", f"{_side} of", f"on the {_side} of", f"on the {_side} side of",
+         f"at the {_side} of", f"to the {_side} side of", f"on the {_side}-hand side of",
+         f"to the {_side}-hand side of", f"at the {_side} side of", f"on the {_side} hand side of")
+_add("front", "in front of", "in the front of", "just in front of", "before")
+_add("behind", "behind", "in back of", "at the back of", "in the back of", "at the rear of", "to the rear of",
+     "back of")
+_add("between", "between", "in between", "in the middle of", "amid", "amidst", "among", "amongst")
+_MAX_REL = max(len(k) for k in _REL)
+# Elliptical uses without an object ("a dresser with a mirror on top", "with a lamp nearby").
+_ELLIPTIC = frozenset({("on", "top"), ("on", "it"), ("nearby",), ("above",), ("below",), ("underneath",),
+                       ("beneath",), ("behind",), ("in", "front"), ("beside",), ("next", "to")})
+# "to its left", "on its right side": relative to the pronoun's referent.
+_POSSESSIVE_SIDE = {"left": "left", "right": "right", "front": "front", "back": "behind"}
+
+_FRAME_PREP = frozenset({"on", "in", "at", "to", "towards", "toward", "near"})
+_FRAME_POS = {"left": ("h", "left"), "right": ("h", "right"), "left-hand": ("h", "left"),
+              "right-hand": ("h", "right"), "center": ("h", "center"), "centre": ("h", "center"),
+              "middle": ("h", "center"), "top": ("v", "top"), "upper": ("v", "top"), "bottom": ("v", "bottom"),
+              "lower": ("v", "bottom"), "foreground": ("d", "front"), "background": ("d", "back")}
+_FRAME_AREA = frozenset({"side", "part", "portion", "corner", "half", "edge", "area", "region", "section",
+                         "third", "quadrant"})
+_FRAME_INTENS = frozenset({"far", "very", "extreme", "top", "bottom", "upper", "lower"})
+
+
+@dataclass
+class Mention:
+    start: int  # first word index
+    end: int  # one past the last word index
+    raw: str  # surface text, lower case
+    canonical: str | None  # lexicon label; None for pronouns
+    kind: str = "object"  # object | pronoun | weak (an unknown noun, used only if a relation names it)
+
+    @property
+    def is_pronoun(self) -> bool:
+        return self.kind == "pronoun"
+
+
+@dataclass
+class RelPhrase:
+    start: int
+    end: int
+    rtype: str
+    passive: bool
+    objects: list[Mention] = field(default_factory=list)
+    elliptic: bool = False
+
+
+@dataclass
+class FramePhrase:
+    start: int
+    end: int
+    positions: dict[str, str]  # axis (h/v/d) -> value
+
+
+@dataclass
+class Analysis:
+    """What the rules found in one text, before the target is applied (also used by the llm backend
+    to validate a model's replies against the caption)."""
+
+    words: list[Word]
+    mentions: list[Mention]
+    relations: list[RelPhrase]
+    frames: list[FramePhrase]
+    colors: list[tuple[int, int, str]]  # (start, end, value)
+    shapes: list[tuple[int, int, str]]
+    sentence_of: list[int]
+
+
+# --------------------------------------------------------------------------------------------------
+# Step 1-3: frames, colours/shapes, mentions
+
+
+def _sentences(words: list[Word]) -> list[int]:
+    out, s = [], 0
+    for w in words:
+        out.append(s)
+        if w.lower in SENT_END:
+            s += 1
+    return out
+
+
+def _frame_phrases(words: list[Word]) -> list[FramePhrase]:
+    out: list[FramePhrase] = []
+    n = len(words)
+    i = 0
+    while i < n:
+        j = i
+        if words[j].lower not in _FRAME_PREP:
+            i += 1
+            continue
+        j += 1
+        has_det = j < n and words[j].lower in ("the", "its", "this")
+        if has_det:
+            j += 1
+        pos: dict[str, str] = {}
+        k = j
+        while k < n:
+            lw = words[k].lower
+            parts = lw.split("-") if "-" in lw and lw not in _FRAME_POS else [lw]
+            got = False
+            for part in parts:
+                if part in _FRAME_POS:
+                    axis, val = _FRAME_POS[part]
+                    pos.setdefault(axis, val)
+                    got = True
+            if not got and not (lw in _FRAME_INTENS):
+                break
+            k += 1
+        if not pos or k == j:
+            i += 1
+            continue
+        if k < n and words[k].lower in _FRAME_AREA:
+            k += 1
+        if words[j - 1].lower == "its":  # "to its left" is a relation to the referent, not the frame
+            i += 1
+            continue
+        if k < n and words[k].lower == "of":
+            m = k + 1
+            if m < n and words[m].lower in ("the", "this", "our", "your"):
+                m += 1
+            if m < n and words[m].lemma in lx.FRAME_WORDS:
+                out.append(FramePhrase(i, m + 1, pos))
+                i = m + 1
+                continue
+            i += 1  # "to the left of the sofa": a relation phrase, handled later
+            continue
+        if not has_det:  # "on top", "in front": not an image region
+            i += 1
+            continue
+        out.append(FramePhrase(i, k, pos))
+        i = k
+    return out
+
+
+def _is_color_start(w: Word) -> bool:
+    return lx.is_color_word(w.lower) or w.lower in lx.COLOR_MODIFIERS
+
+
+def _color_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, str]]:
+    """Maximal colour phrases: modifiers + colours joined by and/or/commas/slashes, plus "with <colour>
+    <pattern noun>" extensions ("blue with white accents")."""
+    spans: list[tuple[int, int, str]] = []
+    n = len(words)
+    i = 0
+    while i < n:
+        if i in blocked or not _is_color_start(words[i]):
+            i += 1
+            continue
+        j = i
+        toks: list[str] = []
+        has_color = False
+        while j < n and j not in blocked:
+            lw = words[j].lower
+            if lx.is_color_word(lw):
+                toks.append(lw)
+                has_color = True
+                j += 1
+            elif lw.endswith(("-colored", "-coloured")) and lx.is_color_word(lw.rsplit("-", 1)[0]):
+                toks.append(lw.rsplit("-", 1)[0])
+                has_color = True
+                j += 1
+            elif lw in lx.COLOR_MODIFIERS and j + 1 < n and (_is_color_start(words[j + 1])):
+                toks.append(lw)
+                j += 1
+            elif lw in ("and", "or", "/", ",", "&") and has_color and j + 1 < n and _is_color_start(words[j + 1]) \
+                    and _span_continues(words, j + 1):
+                toks.append("and" if lw == "&" else lw)
+                j += 1
+            elif lw in ("shade", "tone") and j + 1 < n and words[j + 1].lower == "of":
+                j += 2  # "a deep shade of green" -> "deep green"
+            else:
+                break
+        if not has_color:
+            i += 1
+            continue
+        # "blue with white accents": the pattern colour joins the base colour.
+        if j + 2 < n and words[j].lower == "with":
+            k = j + 1
+            ext: list[str] = []
+            while k < n and (lx.is_color_word(words[k].lower) or words[k].lower in lx.COLOR_MODIFIERS
+                             or (words[k].lower in ("and", ",") and ext)):
+                ext.append(words[k].lower)
+                k += 1
+            if ext and k < n and words[k].lemma in lx.PATTERN_NOUNS:
+                toks += ["with", *ext, words[k].lower]
+                j = k + 1
+        value = " ".join(toks).replace(" ,", ",").strip(" ,")
+        spans.append((i, j, value))
+        i = j
+    return spans
+
+
+def _span_continues(words: list[Word], j: int) -> bool:
+    """After "and", a colour continues the span unless it starts a new noun phrase's own colour
+    ("a white sofa and red chair": "red" belongs to "chair"). Heuristic: the colour run after "and"
+    must not be followed by a noun that differs from what follows the whole span; we accept the
+    continuation when the next non-colour word is not a determiner."""
+    k = j
+    while k < len(words) and _is_color_start(words[k]):
+        k += 1
+    return k >= len(words) or words[k].lower not in ("a", "an", "the")
+
+
+def _shape_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, str]]:
+    out = []
+    for i, w in enumerate(words):
+        if i not in blocked and lx.is_shape_word(w.lower):
+            out.append((i, i + 1, w.lower))
+    return out
+
+
+def _forms(words: list[Word], i: int, n: int) -> list[str]:
+    """Surface keys for words[i:i+n]: written form, and with the last word lemmatised."""
+    head = [w.lower for w in words[i:i + n]]
+    a = " ".join(head)
+    b = " ".join(head[:-1] + [words[i + n - 1].lemma])
+    return [b, a] if b != a else [a]
+
+
+def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[Mention]:
+    table = lx.surface_to_canonical()
+    nonobj = {tuple(p.split()) for p in lx.NON_OBJECT_PHRASES}
+    tgt_key = target.lower() if target else None
+    max_n = 5
+    out: list[Mention] = []
+    n = len(words)
+    i = 0
+    while i < n:
+        if i in blocked:
+            i += 1
+            continue
+        lw = words[i].lower
+        if lw in PRONOUNS or (lw == "one" and i > 0 and words[i - 1].lower in ("the", "this", "that")):
+            out.append(Mention(i, i + 1, lw, None, "pronoun"))
+            i += 1
+            continue
+        hit: Mention | None = None
+        for size in range(min(max_n, n - i), 0, -1):
+            if any(k in blocked for k in range(i, i + size)):
+                continue
+            if tuple(w.lower for w in words[i:i + size]) in nonobj or \
+                    tuple(w.lemma for w in words[i:i + size]) in nonobj:
+                hit = Mention(i, i + size, "", None, "blocked")
+                break
+            for form in _forms(words, i, size):
+                if tgt_key and form == tgt_key:
+                    hit = Mention(i, i + size, " ".join(w.lower for w in words[i:i + size]), target)
+                    break
+                canon = table.get(form)
+                if canon is not None:
+                    hit = Mention(i, i + size, " ".join(w.lower for w in words[i:i + size]), canon)
+                    break
+            if hit:
+                break
+        if hit is None and words[i].pos in ("NOUN", "PROPN") and _maybe_object(words[i]):
+            hit = Mention(i, i + 1, words[i].lower, words[i].lemma, "weak")
+        if hit is not None:
+            if hit.kind != "blocked":
+                out.append(hit)
+            i = hit.end
+        else:
+            i += 1
+    # A mention right before another is a noun modifier ("sofa cushion", "glass table"), not an object.
+    kept: list[Mention] = []
+    for k, m in enumerate(out):
+        nxt = out[k + 1] if k + 1 < len(out) else None
+        if nxt is not None and nxt.start == m.end and not m.is_pronoun and not nxt.is_pronoun:
+            continue
+        kept.append(m)
+    return kept
+
+
+def _maybe_object(w: Word) -> bool:
+    return (w.lemma not in lx.NON_OBJECTS and w.lower not in lx.NON_OBJECTS and w.lemma not in lx.MATERIALS
+            and w.lemma not in lx.PATTERN_NOUNS and not lx.is_color_word(w.lower)
+            and not lx.is_shape_word(w.lower) and w.lemma.isalpha() and len(w.lemma) > 2
+            and w.lemma not in lx.FRAME_WORDS)
+
+
+# --------------------------------------------------------------------------------------------------
+# Step 4: relation phrases
+
+
+def _relation_phrases(words: list[Word], blocked: set[int]) -> list[RelPhrase]:
+    out: list[RelPhrase] = []
+    n = len(words)
+    i = 0
+    while i < n:
+        if i in blocked:
+            i += 1
+            continue
+        hit = None
+        for size in range(min(_MAX_REL, n - i), 0, -1):
+            key = tuple(w.lower for w in words[i:i + size])
+            if key in _REL and not any(k in blocked for k in range(i, i + size)):
+                hit = (size, *_REL[key])
+                break
+        # "to its left", "on its right side", "in its front"
+        if hit is None and i + 2 < n and words[i].lower in ("to", "on", "at", "in") \
+                and words[i + 1].lower in ("its", "their") and words[i + 2].lower in _POSSESSIVE_SIDE:
+            size = 3 + (1 if i + 3 < n and words[i + 3].lower in ("side", "hand") else 0)
+            out.append(RelPhrase(i, i + size, _POSSESSIVE_SIDE[words[i + 2].lower], False,
+                                 objects=[Mention(i + 1, i + 2, words[i + 1].lower, None, "pronoun")]))
+            i += size
+            continue
+        if hit is None:
+            i += 1
+            continue
+        size, rtype, passive = hit
+        out.append(RelPhrase(i, i + size, rtype, passive))
+        i += size
+    return out
+
+
+def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], stop: int) -> Mention | None:
+    """The first mention at or after word j reached by skipping determiners/adjectives/colours."""
+    by_start = {m.start: m for m in mentions}
+    k = j
+    while k < stop:
+        if k in by_start:
+            return by_start[k]
+        w = words[k]
+        if (w.lower in DETERMINERS or w.pos in ("ADJ", "NUM", "DET") or lx.is_color_word(w.lower)
+                or w.lower in lx.COLOR_MODIFIERS or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower)
+                or w.lower in ("and", ",", "-", "'s", "very", "quite", "rather", "sized", "looking")):
+            k += 1
+            continue
+        return None
+    return None
+
+
+def _attach_objects(a: Analysis) -> None:
+    words, mentions = a.words, a.mentions
+    n = len(words)
+    for r in a.relations:
+        if r.objects:
+            continue
+        sent_end = next((k for k in range(r.end, n) if words[k].lower in SENT_END), n)
+        first = _mention_starting_after(mentions, r.end, words, sent_end)
+        if first is None:
+            key = tuple(w.lower for w in words[r.start:r.end])
+            r.elliptic = key in _ELLIPTIC or key[-1:] in {("top",), ("nearby",)}
+            continue
+        r.objects.append(first)
+        if r.rtype == "between" or first.kind != "pronoun":
+            # Coordinated objects: "next to the bed and the dresser", "between the sofa and the tv".
+            last = first
+            while True:
+                k = last.end
+                if k < n and words[k].lower in ("and", ",", "or"):
+                    k2 = k + 1
+                    if k2 < n and words[k2].lower == "and":
+                        k2 += 1
+                    nxt = _mention_starting_after(mentions, k2, words, sent_end)
+                    if nxt is None or nxt.is_pronoun:
+                        break
+                    after = nxt.end
+                    # "... the bed and a lamp is on the desk": a new clause, not a second object.
+                    if after < n and (words[after].pos in ("VERB", "AUX") or _starts_relation(a, after)) \
+                            and r.rtype != "between":
+                        break
+                    r.objects.append(nxt)
+                    last = nxt
+                    continue
+                break
+
+
+def _starts_relation(a: Analysis, k: int) -> bool:
+    return any(r.start == k for r in a.relations)
+
+
+# --------------------------------------------------------------------------------------------------
+# Subjects
+
+
+class _Resolver:
+    def __init__(self, a: Analysis):
+        self.a = a
+        self.words = a.words
+        self.end_at = {m.end: m for m in a.mentions}
+        self.start_at = {m.start: m for m in a.mentions}
+        self.object_ids = {id(o) for r in a.relations for o in r.objects}
+        self.rel_spans = {(r.start, r.end) for r in a.relations}
+        self.rel_end_at = {r.end: r for r in a.relations}
+
+    def sentence_bounds(self, p: int) -> tuple[int, int]:
+        s = self.a.sentence_of[p] if p < len(self.words) else self.a.sentence_of[-1]
+        idx = [k for k, v in enumerate(self.a.sentence_of) if v == s]
+        return idx[0], idx[-1] + 1
+
+    def head_of_sentence(self, lo: int, hi: int) -> Mention | None:
+        for m in self.a.mentions:
+            if lo <= m.start < hi and id(m) not in self.object_ids and not self._after_with(m, lo) \
+                    and m.kind != "weak":
+                return m
+        return None
+
+    def _after_with(self, m: Mention, lo: int) -> bool:
+        k = m.start - 1
+        while k >= lo and (self.words[k].lower in DETERMINERS or self.words[k].pos in ("ADJ", "NUM")
+                           or lx.is_color_word(self.words[k].lower)):
+            k -= 1
+        return k >= lo and self.words[k].lower in WITH_MARKERS
+
+    def with_owner(self, p: int, lo: int) -> Mention | None:
+        """Owner of the nearest "with"/"has" before word p in the sentence ("a dresser with ...")."""
+        for k in range(p - 1, lo - 1, -1):
+            if self.words[k].lower in WITH_MARKERS:
+                return self.nearest_before(k, lo)
+            if self.words[k].lower in SENT_END:
+                break
+        return None
+
+    def nearest_before(self, p: int, lo: int) -> Mention | None:
+        for k in range(p, lo - 1, -1):
+            if k in self.end_at:
+                return self.end_at[k]
+        return None
+
+    def fronted_subject(self, phrase_end: int, hi: int) -> Mention | None:
+        """Subject after a fronted phrase: "Next to the bed (,) there is a lamp"."""
+        k = phrase_end
+        while k < hi:
+            if k in self.start_at:
+                m = self.start_at[k]
+                if id(m) not in self.object_ids:
+                    return m
+                k = m.end
+                continue
+            w = self.words[k]
+            if w.lower in FRONTED_FILLER or w.lower in DETERMINERS or w.pos in ("ADJ", "NUM", "DET", "ADV") \
+                    or lx.is_color_word(w.lower) or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower) \
+                    or w.lower in ("and", "-"):
+                k += 1
+                continue
+            return None
+        return None
+
+    def subjects(self, start: int, end_of_phrase: int) -> list[Mention]:
+        """Mentions a phrase at [start, end_of_phrase) is predicated of (empty: none found)."""
+        words = self.words
+        lo, hi = self.sentence_bounds(start)
+        k = start - 1
+        # A fronted phrase: at the sentence start or right after a clause boundary with a mention after.
+        prev = k
+        while prev >= lo and words[prev].lower in (",", "and", "while", "but", "also", "then", "just", "right",
+                                                    "directly", "immediately"):
+            prev -= 1
+        at_boundary = prev < lo or prev < k
+        if at_boundary:
+            f = self.fronted_subject(end_of_phrase, hi)
+            if f is not None and (prev < lo or words[prev + 1].lower in (",", "and")):
+                return [f]
+        while k >= lo:
+            w = words[k]
+            if k + 1 in self.end_at:
+                m = self.end_at[k + 1]
+                return self._with_coordinated(m, lo)
+            if w.lower in RELATIVE:
+                ante = self.nearest_before(k, lo)
+                return [ante] if ante else []
+            if w.lower in (",", ";", ":", "(") or w.lower in WITH_MARKERS:
+                head = self.head_of_sentence(lo, start)
+                return [head] if head else []
+            if w.lower in CLAUSE_CONJ:
+                nxt = words[k + 1] if k + 1 < len(words) else None
+                if nxt is None or nxt.pos not in ("VERB", "AUX", "ADV", "PART"):
+                    head = self.head_of_sentence(lo, start)
+                    return [head] if head else []
+            if any(s <= k < e for s, e in self.rel_spans):
+                head = self.head_of_sentence(lo, start)
+                return [head] if head else []
+            k -= 1
+        # Nothing before the phrase in its sentence: "Next to the bed." -> the target.
+        return []
+
+    def _with_coordinated(self, m: Mention, lo: int) -> list[Mention]:
+        out = [m]
+        k = m.start - 1
+        while k >= lo:
+            while k >= lo and (self.words[k].lower in DETERMINERS or self.words[k].pos in ("ADJ", "NUM")
+                               or lx.is_color_word(self.words[k].lower)) and self.words[k].lower != "and":
+                k -= 1
+            if k >= lo and self.words[k].lower in ("and", ","):
+                k2 = k - 1
+                if k2 + 1 in self.end_at and self.end_at[k2 + 1].kind != "pronoun":
+                    prev = self.end_at[k2 + 1]
+                    if id(prev) in self.object_ids:
+                        break
+                    out.insert(0, prev)
+                    k = prev.start - 1
+                    continue
+            break
+        return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Attributes
+
+
+_PREDICATIVE_SKIP = frozenset({"is", "are", "was", "were", "be", "being", "been", "'s", "looks", "look", "appears",
+                               "appear", "seems", "seem", "painted", "colored", "coloured", "finished",
+                               "upholstered", "done", "mostly", "mainly", "primarily", "predominantly",
+                               "entirely", "all", "completely", "very", "quite", "rather", "pretty", "a", "an",
+                               "the", "in", "of", "shade", "color", "colour", "tone", "hue", "and", "fully",
+                               "largely", "also", "both", "clearly", "has", "have", "with", "its", "it"})
+
+
+def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Mention | None:
+    words = a.words
+    n = len(words)
+    # Attributive: the noun the attribute precedes within its noun phrase.
+    k = end
+    while k < n:
+        if k in res.start_at:
+            return res.start_at[k]
+        w = words[k]
+        if (w.pos == "ADJ" or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower) or lx.is_color_word(w.lower)
+                or w.lower in lx.COLOR_MODIFIERS or w.lower in (",", "-", "and", "colored", "coloured")
+                or w.lower in DETERMINERS - {"of", "its", "each", "both", "either", "all", "the", "a", "an"}):
+            if w.lower in ("and", ",") and k + 1 < n and words[k + 1].lower in ("a", "an", "the"):
+                break
+            k += 1
+            continue
+        if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "shade", "tone", "finish", "hue"):
+            return None  # it colours some other, unlisted thing ("a red cushion")
+        break
+    # Predicative: "the sofa is grey", "a table painted white", "its color is white", "which is blue".
+    lo, _ = res.sentence_bounds(start)
+    k = start - 1
+    while k >= lo:
+        w = words[k]
+        if k + 1 in res.end_at:
+            return res.end_at[k + 1]
+        if w.lower in RELATIVE:
+            return res.nearest_before(k, lo)
+        if w.lower == "," and k - 1 >= lo and k in res.end_at:
+            return res.end_at[k]
+        if w.lower in _PREDICATIVE_SKIP or w.pos in ("ADV", "AUX") or (w.pos == "ADJ" and w.lower != "its"):
+            k -= 1
+            continue
+        return None
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+# Assembly
+
+
+def analyse(text: str, target: str | None) -> Analysis:
+    """Run steps 1-4 over ``text`` (objects of relation phrases attached; subjects resolved later)."""
+    words = words_of(text)
+    frames = _frame_phrases(words)
+    blocked = {k for f in frames for k in range(f.start, f.end)}
+    colors = _color_spans(words, blocked)
+    shapes = _shape_spans(words, blocked)
+    attr_words = {k for s, e, _ in colors for k in range(s, e)} | {s for s, _, _ in shapes}
+    mentions = _mentions(words, blocked | attr_words, target)
+    rel_blocked = blocked | {k for m in mentions if m.end - m.start > 1 for k in range(m.start, m.end)}
+    relations = _relation_phrases(words, rel_blocked)
+    # A word inside a relation phrase is not an object ("back of", "top", "front").
+    rel_words = {k for r in relations for k in range(r.start, r.end)}
+    mentions = [m for m in mentions if not any(k in rel_words for k in range(m.start, m.end))
+                or m.is_pronoun and any(m is o for r in relations for o in r.objects)]
+    a = Analysis(words, mentions, relations, frames, colors, shapes, _sentences(words))
+    _attach_objects(a)
+    return a
+
+
+class RulesParser:
+    """The ``rules`` backend. Stateless apart from the shared spaCy pipeline; thread-safe."""
+
+    name = NAME
+
+    def parse(self, goal: GoalText) -> ParsedGoal:
+        warnings: list[str] = []
+        target = goal.target
+        ext = analyse(goal.extrinsic, target) if goal.extrinsic else None
+        intr = ext if (ext is not None and goal.intrinsic == goal.extrinsic) else (
+            analyse(goal.intrinsic, target) if goal.intrinsic else None)
+        if target is None:
+            target = infer_target(ext or intr)
+            if target is None:
+                raise ValueError("target: not given and no object category found in the text")
+            warnings.append(f"target not given; inferred '{target}' from the text")
+            # Re-run so that the target string itself is matched as the target.
+            ext = analyse(goal.extrinsic, target) if goal.extrinsic else None
+            intr = ext if (ext is not None and goal.intrinsic == goal.extrinsic) else (
+                analyse(goal.intrinsic, target) if goal.intrinsic else None)
+        context: dict[str, list[str]] = {target: []}
+        relations: list[Relation] = []
+        intrinsic = Intrinsic()
+        if intr is not None:
+            intrinsic = _intrinsic(intr, target)
+        if ext is not None:
+            context, relations = _context_and_relations(ext, target, warnings)
+        if not context.get(target):
+            context[target] = [target]
+        return ParsedGoal(target=target, caption=goal.caption, intrinsic=intrinsic,
+                          questions=template_questions(target, intrinsic), context=context,
+                          relations=relations, backend=NAME, warnings=warnings)
+
+
+def _is_target(m: Mention, target: str, direct: bool) -> bool:
+    if m.is_pronoun:
+        return True
+    if m.canonical is None:
+        return False
+    tcanon = lx.canonical_of(target) or target
+    if m.canonical in (target, tcanon) or m.raw == target:
+        return True
+    # The caption may name a more specific kind of the target ("armchair" for "chair") or the target
+    # may be a compound whose head the caption uses ("office chair" given, "chair" written).
+    return not direct and (lx.is_ancestor(tcanon, m.canonical) or m.raw.split()[-1] == target.split()[-1])
+
+
+def _target_resolver(a: Analysis, target: str):
+    direct = any(_is_target(m, target, True) and not m.is_pronoun for m in a.mentions)
+
+    def key(m: Mention) -> str | None:
+        if _is_target(m, target, direct):
+            return target
+        return m.canonical
+    return key
+
+
+def infer_target(a: Analysis | None) -> str | None:
+    """The head noun the caption is about: the first known object mention that is not the object of a
+    relation phrase nor a "with" attachment; else the first known object."""
+    if a is None:
+        return None
+    res = _Resolver(a)
+    for m in a.mentions:
+        if m.kind == "object" and id(m) not in res.object_ids and not res._after_with(m, 0):
+            return m.canonical
+    for m in a.mentions:
+        if m.kind == "object":
+            return m.canonical
+    return None
+
+
+def _intrinsic(a: Analysis, target: str) -> Intrinsic:
+    res = _Resolver(a)
+    key = _target_resolver(a, target)
+    color = shape = None
+    for s, e, value in a.colors:
+        owner = _attribute_owner(a, s, e, res)
+        if owner is not None and key(owner) == target and color is None:
+            color = value
+    for s, e, value in a.shapes:
+        owner = _attribute_owner(a, s, e, res)
+        if owner is not None and key(owner) == target and shape is None:
+            shape = value
+    return Intrinsic(color=color, shape=shape)
+
+
+def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tuple[dict[str, list[str]],
+                                                                                   list[Relation]]:
+    res = _Resolver(a)
+    key = _target_resolver(a, target)
+    context: dict[str, list[str]] = {target: []}
+    used_weak: set[int] = set()
+    triples: list[tuple[str, str, str]] = []
+
+    def label(m: Mention, owner: Mention | None = None) -> str | None:
+        if m.is_pronoun and owner is not None:
+            return key(owner)
+        k = key(m)
+        if k is None and m.kind == "weak":
+            k = m.canonical
+        return k
+
+    for r in a.relations:
+        lo, hi = res.sentence_bounds(r.start)
+        subjects = res.subjects(r.start, max([r.end] + [o.end for o in r.objects]))
+        owner = res.with_owner(r.start, lo)
+        objects = list(r.objects)
+        if not objects and r.elliptic and owner is not None:
+            objects = [owner]
+        if not objects:
+            continue
+        if not subjects:
+            subjects = [Mention(r.start, r.start, "it", None, "pronoun")]
+        for subj in subjects:
+            for obj in objects:
+                # "a table with a vase on it": "it" is the owner of "with", not the target.
+                obj_owner = owner if (obj.is_pronoun and owner is not None and owner is not subj) else None
+                s_lab, o_lab = label(subj), label(obj, obj_owner)
+                if s_lab is None or o_lab is None:
+                    continue
+                ref, tgt = (s_lab, o_lab) if r.passive else (o_lab, s_lab)
+                rtype = "near" if r.rtype == "between" else r.rtype
+                if ref == tgt:
+                    warnings.append(f"dropped a relation of '{ref}' to itself")
+                    continue
+                for m in (subj, obj):
+                    if m.kind == "weak":
+                        used_weak.add(id(m))
+                triples.append((ref, tgt, rtype))
+
+    # Frame-relative positions: pairwise relations between objects placed in different image regions.
+    placed: list[tuple[str, dict[str, str]]] = []
+    for f in a.frames:
+        lo, hi = res.sentence_bounds(f.start)
+        subjects = res.subjects(f.start, f.end) or [Mention(f.start, f.start, "it", None, "pronoun")]
+        for subj in subjects:
+            lab = label(subj)
+            if lab is not None:
+                if subj.kind == "weak":
+                    used_weak.add(id(subj))
+                placed.append((lab, f.positions))
+    triples += _frame_relations(placed, target)
+
+    for m in a.mentions:
+        if m.is_pronoun or (m.kind == "weak" and id(m) not in used_weak):
+            continue
+        k = key(m) if m.kind != "weak" else (key(m) or m.canonical)
+        if k is None:
+            continue
+        context.setdefault(k, [])
+        if m.raw not in context[k]:
+            context[k].append(m.raw)
+        if m.kind == "weak":
+            warnings.append(f"kept '{m.raw}' (not in the lexicon) because a relation names it")
+
+    relations: list[Relation] = []
+    seen: set[tuple[str, str, str]] = set()
+    for ref, tgt, rtype in triples:
+        if (ref, tgt, rtype) in seen or ref not in context or tgt not in context:
+            continue
+        opposite = {"left": "right", "right": "left", "front": "behind", "behind": "front", "above": "below",
+                    "below": "above"}.get(rtype)
+        if (ref, tgt, opposite) in seen or (tgt, ref, rtype) in seen and rtype != "near":
+            warnings.append(f"dropped contradictory relation ({ref}, {tgt}, {rtype})")
+            continue
+        if rtype == "near" and (tgt, ref, "near") in seen:
+            continue
+        seen.add((ref, tgt, rtype))
+        relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
+    return context, relations[:32]
+
+
+def _frame_relations(placed: list[tuple[str, dict[str, str]]], target: str) -> list[tuple[str, str, str]]:
+    """Image-region positions to pairwise relations (2D image reading, as the paper's prompt says):
+    the object in the left region is left of the one in the right region, top above bottom,
+    foreground in front of background. Oriented so that the target is ``tgt`` when it takes part."""
+    out: list[tuple[str, str, str]] = []
+    order = {"h": {"left": 0, "center": 1, "right": 2}, "v": {"top": 0, "bottom": 1},
+             "d": {"front": 0, "back": 1}}
+    name = {"h": ("left", "right"), "v": ("above", "below"), "d": ("front", "behind")}
+    for i in range(len(placed)):
+        for j in range(i + 1, len(placed)):
+            (a, pa), (b, pb) = placed[i], placed[j]
+            if a == b:
+                continue
+            if b == target:  # put the target first so it ends up as tgt
+                (a, pa), (b, pb) = (b, pb), (a, pa)
+            for axis in ("h", "v", "d"):
+                if axis in pa and axis in pb and pa[axis] != pb[axis]:
+                    first_is_lower = order[axis][pa[axis]] < order[axis][pb[axis]]
+                    rtype = name[axis][0] if first_is_lower else name[axis][1]
+                    out.append((b, a, rtype))
+    return out
