@@ -51,7 +51,8 @@ def lexical_match(prompt: str, category: str) -> bool:
     p, c = normalise(prompt), normalise(category)
     if not p or not c:
         return False
-    return p == c or (len(p.split()) == 1 and c.split()[-1] == p)
+    # "night stand" ~ "nightstand", "trash can" ~ "trashcan": compare without spaces too.
+    return p == c or p.replace(" ", "") == c.replace(" ", "") or (len(p.split()) == 1 and c.split()[-1] == p)
 
 
 @dataclass
