@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import math
+from typing import Literal
+
 from pydantic import AliasChoices, Field
 
+from services.common.messages import PlannerOptions
 from services.common.settings import ServiceSettings, service_config
+from services.planner.episode import EpisodeConfig
+from services.planner.exploration import ExplorationConfig
+from services.planner.motion import MotionConfig
+from services.planner.verification import VerifyConfig
 
 
 class Settings(ServiceSettings):
@@ -12,5 +20,41 @@ class Settings(ServiceSettings):
 
     http_port: int = Field(default=8000, ge=0, le=65535, description="HTTP port")
     parser_url: str = Field(default="http://127.0.0.1:8002",
-                            validation_alias=AliasChoices("CNAV_LLM_PARSER_URL", "parser_url"),
-                            description="Base URL of the goal parser service (shared name with the launcher)")
+                            validation_alias=AliasChoices("CNAV_PLANNER_PARSER_URL", "CNAV_LLM_PARSER_URL",
+                                                          "parser_url"),
+                            description="Base URL of the goal parser (POST /parse)")
+    parser_timeout_s: float = Field(default=30.0, gt=0, description="Parser HTTP timeout, s")
+    vqa_timeout_s: float = Field(default=10.0, gt=0, description="One VQA query's timeout, s")
+    goal_match_timeout_s: float = Field(default=2.0, ge=0,
+                                        description="How long to wait for goal subscribers before publishing, s")
+    goal_republish_s: float = Field(default=3.0, gt=0,
+                                    description="Re-publish the active goal this often until map states arrive, s")
+    # Ablation defaults (each overridable per goal in POST /goals).
+    mode: Literal["contextnav", "vlfm"] = "contextnav"
+    exploration: Literal["value", "nearest"] = "value"
+    verify_category: bool = True
+    verify_intrinsic: bool = True
+    verify_extrinsic: bool = True
+    room_override: bool = True
+    # Embodiment and method numbers.
+    agent_radius_m: float = Field(default=0.18, gt=0, le=1.0)
+    plan_cell_m: float = Field(default=0.10, gt=0, le=0.5, description="Planning grid resolution, m")
+    initial_turns: int = Field(default=12, ge=0, le=48, description="Turns of the initial 360-degree look")
+    frontier_max_tries: int = Field(default=3, ge=1, description="Tries before a frontier is blacklisted")
+    frontier_stall_steps: int = Field(default=20, ge=1)
+    defer_frames: int = Field(default=5, ge=1, description="Frames logged before re-asking an Unknown")
+    same_room_geodesic_m: float = Field(default=3.0, gt=0)
+    max_history: int = Field(default=200, ge=1, description="Finished goals kept for GET /goals/{id}")
+
+    def default_options(self) -> PlannerOptions:
+        return PlannerOptions(mode=self.mode, exploration=self.exploration, verify_category=self.verify_category,
+                              verify_intrinsic=self.verify_intrinsic, verify_extrinsic=self.verify_extrinsic,
+                              room_override=self.room_override)
+
+    def episode_config(self) -> EpisodeConfig:
+        motion = MotionConfig(agent_radius_m=self.agent_radius_m, plan_cell_m=self.plan_cell_m,
+                              turn_rad=math.radians(30.0))
+        exploration = ExplorationConfig(initial_turns=self.initial_turns, max_tries=self.frontier_max_tries,
+                                        stall_steps=self.frontier_stall_steps)
+        verify = VerifyConfig(defer_frames=self.defer_frames, same_room_geodesic_m=self.same_room_geodesic_m)
+        return EpisodeConfig(motion=motion, exploration=exploration, verify=verify)

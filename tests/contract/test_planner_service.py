@@ -1,0 +1,241 @@
+"""The planner service over a real Zenoh session on loopback, fed hand-made MapState messages.
+
+The test process is a Zenoh peer listening on a fresh port; the planner app (its real lifespan, worker and
+bus) connects to it. The parser's HTTP API is served by an httpx mock transport that speaks the
+parser's contract (POST /parse -> ParsedGoal JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import time
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from services.common import messages as m
+from services.common.bus import Bus, BusSettings
+from services.common.keys import Keys
+from services.planner.service import build_app
+from services.planner.settings import Settings
+
+pytestmark = pytest.mark.timeout(120)
+
+GRID = m.GridInfo(origin_x_m=0.0, origin_y_m=0.0, cell_m=0.05, rows=80, cols=120)   # 4 m x 6 m room
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+GOAL = m.ParsedGoal(target="dresser", caption="the white dresser next to the bed",
+                    intrinsic=m.Intrinsic(color="white"),
+                    questions=[m.AttributeQuestion(atype="color", q="Is the dresser white?")],
+                    context={"dresser": ["dresser"], "bed": ["the bed"]},
+                    relations=[m.Relation(ref="bed", tgt="dresser", rtype="near")])
+
+
+def parser_transport(calls: list) -> httpx.MockTransport:
+    def handler(request: httpx.Request) -> httpx.Response:
+        body = json.loads(request.content)
+        calls.append(body)
+        if request.url.path != "/parse":
+            return httpx.Response(404, json={"detail": "not found"})
+        if body.get("text") == "gibberish":
+            return httpx.Response(422, json={"detail": "text: no target category found", "fields": ["text"]})
+        return httpx.Response(200, json=GOAL.model_dump(mode="json"))
+    return httpx.MockTransport(handler)
+
+
+def arrays() -> dict[str, np.ndarray]:
+    nav = np.zeros((GRID.rows, GRID.cols), np.uint8)
+    nav[2:-2, 2:-2] = 1
+    rooms = np.where(nav > 0, 0, -1).astype(np.int32)
+    return {"navigable": nav, "explored": np.ones_like(nav), "rooms": rooms}
+
+
+def state(robot: str, ep: str, step: int, x: float, y: float, yaw: float, instances=(), frontiers=None) -> m.MapState:
+    fr = frontiers if frontiers is not None else [m.Frontier(id=0, x_m=5.5, y_m=3.5, size_cells=20, value=0.6,
+                                                              room_id=0)]
+    return m.MapState(episode_id=ep, step=step, robot=robot, grid=GRID, pose=m.Pose2D(x_m=x, y_m=y, yaw_rad=yaw),
+                      frontiers=fr, instances=list(instances), agent_room=0)
+
+
+@pytest.fixture(scope="module")
+def stack():
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    bus = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "planner-test").open()
+    calls: list = []
+    settings = Settings(http_port=0, robot="r0", initial_turns=2, goal_match_timeout_s=1.0, vqa_timeout_s=3.0,
+                        parser_url="http://parser.test")
+    client = httpx.Client(transport=parser_transport(calls), base_url="http://parser.test")
+    app = build_app(settings, BusSettings(mode="peer", connect=[endpoint], listen=[]), parser_client=client)
+    with TestClient(app) as http:
+        yield http, bus, calls
+    bus.close()
+
+
+class Robot:
+    """The test's side of one robot's keys."""
+
+    def __init__(self, bus: Bus, robot: str):
+        k = Keys(robot)
+        self.robot = robot
+        self.goal = bus.subscribe(k.goal, m.ActiveGoal, maxsize=64)
+        self.action = bus.subscribe(k.action, m.Action, maxsize=256)
+        self.status = bus.subscribe(k.status, m.EpisodeStatus, maxsize=256)
+        self.pub = bus.publisher(k.map_state, reliable=True)
+        self.result = bus.publisher(k.episode, reliable=True)
+
+    def send(self, msg: m.MapState, timeout_s: float = 10.0) -> m.Action | None:
+        assert self.pub.wait_matched(5.0)
+        self.pub.put(msg, arrays(), {"navigable": "zlib", "rooms": "zlib", "explored": "zlib"})
+        got = self.action.get(timeout_s=timeout_s)
+        return got.msg if got else None
+
+
+def drain(sub) -> list:
+    out = []
+    while (g := sub.get_nowait()) is not None:
+        out.append(g.msg)
+    return out
+
+
+def test_goal_intake_actions_status_and_conflicts(stack) -> None:
+    http, bus, calls = stack
+    r0 = Robot(bus, "r0")
+    time.sleep(0.3)
+    r = http.post("/goals", json={"text": "the white dresser next to the bed", "target": "dresser",
+                                  "robot": "r0", "episode_id": "ep-a"})
+    assert r.status_code == 201, r.text
+    gid = r.json()["goal_id"]
+    assert calls[-1] == {"text": "the white dresser next to the bed", "target": "dresser"}
+    goal = r0.goal.get(timeout_s=5.0)
+    assert goal is not None and goal.msg.goal_id == gid and goal.msg.parsed.target == "dresser" and goal.msg.active
+    assert goal.msg.episode_id == "ep-a"
+    # A second goal while one runs: 409 unless replace.
+    r = http.post("/goals", json={"text": "a bed", "robot": "r0"})
+    assert r.status_code == 409 and r.json()["fields"] == ["replace"]
+    # Lock-step: one action per map state, for the same step; the first two are the initial look.
+    a0 = r0.send(state("r0", "ep-a", 0, 1.0, 2.0, 0.0))
+    assert a0 is not None and a0.step == 0 and a0.action is m.ActionType.TURN_LEFT and a0.goal_id == gid
+    a1 = r0.send(state("r0", "ep-a", 1, 1.0, 2.0, math.radians(30)))
+    assert a1.step == 1 and a1.action is m.ActionType.TURN_LEFT
+    # Duplicates, late states and other episodes are dropped, not acted on.
+    assert r0.send(state("r0", "ep-a", 1, 1.0, 2.0, 0.0), 1.5) is None
+    assert r0.send(state("r0", "ep-other", 5, 1.0, 2.0, 0.0), 1.5) is None
+    # After the look: heads for the frontier at (5.5, 3.5): turn towards it or drive.
+    a2 = r0.send(state("r0", "ep-a", 2, 1.0, 2.0, math.radians(60)))
+    assert a2.step == 2 and a2.action in (m.ActionType.TURN_RIGHT, m.ActionType.FORWARD)
+    time.sleep(0.3)      # the status of a step follows its action
+    sts = drain(r0.status)
+    assert [s.step for s in sts if s.goal_id == gid][-3:] == [0, 1, 2]
+    assert sts[-1].state is m.EpisodeState.EXPLORING
+    body = http.get(f"/goals/{gid}").json()
+    assert body["state"] == "exploring" and body["steps"] == 3 and body["last_step"] == 2
+    st = http.get("/status").json()
+    assert st["robots"]["r0"]["goal_id"] == gid and st["counts"]["dropped_late"] >= 1
+    assert st["counts"]["dropped_other_episode"] >= 1
+    # A malformed map state is dropped and counted; the service keeps serving.
+    r0.pub.put_raw(b"CNAV\x01garbage")
+    time.sleep(0.3)
+    assert http.get("/status").json()["malformed_map_states"] >= 1
+    # Replace, then cancel.
+    r = http.post("/goals?replace=true", json={"text": "a bed", "robot": "r0", "episode_id": "ep-b"})
+    assert r.status_code == 201
+    gid2 = r.json()["goal_id"]
+    assert http.get(f"/goals/{gid}").json()["state"] == "cancelled"
+    r = http.delete(f"/goals/{gid2}")
+    assert r.status_code == 200 and r.json()["state"] == "cancelled"
+    ends = [g.msg for g in iter(lambda: r0.goal.get(timeout_s=1.0), None)]
+    assert any(g.goal_id == gid2 and not g.active for g in ends)
+    assert r0.send(state("r0", "ep-b", 0, 1.0, 2.0, 0.0), 1.5) is None    # cancelled: no actions
+    assert http.get("/goals/nope").status_code == 404
+
+
+def test_bad_requests_name_the_field(stack) -> None:
+    http, _, _ = stack
+    r = http.post("/goals", json={"robot": "r0"})
+    assert r.status_code == 422 and "text" in r.json()["detail"]
+    r = http.post("/goals", json={"text": "x", "robot": "bad/robot"})
+    assert r.status_code == 422
+    r = http.post("/goals", json={"text": "x", "options": {"mode": "teleport"}})
+    assert r.status_code == 422 and "options.mode" in r.json()["fields"][0]
+    r = http.post("/goals", json={"text": "gibberish", "robot": "r9"})
+    assert r.status_code == 422 and r.json()["detail"].startswith("parser:")
+
+
+def test_verifies_with_vqa_approaches_and_stops(stack) -> None:
+    http, bus, _ = stack
+    r1 = Robot(bus, "r1")
+    asked: list[m.VQARequest] = []
+
+    def answer(req: m.VQARequest, arrays, key):
+        asked.append(req)
+        return m.VQAReply(kind=req.kind, score_0_15=13, verdict=m.Verdict.YES, backend="test"), None
+
+    bus.queryable(Keys("r1").vqa, m.VQARequest, answer)
+    time.sleep(0.3)
+    r = http.post("/goals", json={"parsed": GOAL.model_dump(mode="json"), "robot": "r1", "episode_id": "ep-v",
+                                  "options": {"exploration": "nearest"}})
+    assert r.status_code == 201, r.text
+    gid = r.json()["goal_id"]
+    assert r.json()["options"]["exploration"] == "nearest"
+    dresser = m.InstanceSummary(id=7, category="dresser", center_m=[4.0, 2.0, 0.45], height_m=0.9, room_id=0,
+                                best_step=0, best_bbox_xyxy_px=[10, 10, 60, 80], last_step=0,
+                                last_bbox_xyxy_px=[10, 10, 60, 80], last_score=0.4, best_score=0.4)
+    bed = m.InstanceSummary(id=8, category="bed", center_m=[4.0, 3.2, 0.3], height_m=0.6, room_id=0)
+    x, y, yaw = 1.0, 2.0, 0.0
+    actions = []
+    for step in range(60):
+        a = r1.send(state("r1", "ep-v", step, x, y, yaw, [dresser, bed]))
+        assert a is not None and a.step == step
+        actions.append(a.action)
+        if a.action is m.ActionType.STOP:
+            break
+        if a.action is m.ActionType.FORWARD:
+            x, y = x + 0.25 * math.cos(yaw), y + 0.25 * math.sin(yaw)
+        elif a.action is m.ActionType.TURN_LEFT:
+            yaw += math.radians(30)
+        else:
+            yaw -= math.radians(30)
+    assert actions[-1] is m.ActionType.STOP, actions
+    assert asked and asked[0].question == "Is the dresser white?" and asked[0].value == "white"
+    assert asked[0].episode_id == "ep-v" and asked[0].bbox_xyxy_px == [10, 10, 60, 80]
+    assert math.hypot(x - 4.0, y - 2.0) < 1.0
+    body = http.get(f"/goals/{gid}").json()
+    assert body["state"] == "stopped" and body["candidate_id"] == 7
+    # The simulator's result closes the record.
+    r1.result.put(m.EpisodeResult(episode_id="ep-v", robot="r1", success=True, spl=0.9, outcome="success",
+                                  steps=len(actions), path_length_m=3.0, geodesic_start_m=2.7, final_distance_m=0.1,
+                                  success_radius_m=0.25, max_steps=500))
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and http.get(f"/goals/{gid}").json()["state"] != "succeeded":
+        time.sleep(0.1)
+    body = http.get(f"/goals/{gid}").json()
+    assert body["state"] == "succeeded" and body["result"]["outcome"] == "success"
+
+
+def test_token_guards_mutating_routes() -> None:
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    bus = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "tok").open()
+    try:
+        settings = Settings(http_port=0, robot="r0", api_token="s3cret-token-0123456", goal_match_timeout_s=0.1)
+        client = httpx.Client(transport=parser_transport([]), base_url="http://parser.test")
+        with TestClient(build_app(settings, BusSettings(mode="peer", connect=[endpoint]), client)) as http:
+            assert http.post("/goals", json={"text": "a bed"}).status_code == 401
+            assert http.delete("/goals/x").status_code == 401
+            assert http.get("/status").status_code == 200
+            ok = http.post("/goals", json={"text": "a bed"},
+                           headers={"Authorization": "Bearer s3cret-token-0123456"})
+            assert ok.status_code == 201
+    finally:
+        bus.close()
