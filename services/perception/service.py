@@ -71,6 +71,9 @@ class PerceptionBus:
             p = self._pubs.get(robot)
             if p is None:
                 p = self._pubs[robot] = self.bus.publisher(Keys(robot).detections, reliable=True)
+                # A put before the subscribers' declarations reach a new publisher is silently lost
+                # (platform notes): give the first one a bounded moment to match.
+                p.wait_matched(1.0)
             return p
 
     def _robot(self, key: str) -> str | None:
@@ -102,6 +105,7 @@ class PerceptionBus:
             frames[first.key] = first
         for key, f in frames.items():
             if (robot := self._robot(key)) is not None:
+                self._pub(robot)  # declared early so it has matched by the time it publishes
                 self.engine.on_frame(robot, f.msg, f.arrays)
         for out in self.engine.step():
             self._pub(out.robot).put(out.msg, out.arrays, _ENCODINGS)
