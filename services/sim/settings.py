@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from typing import Literal
+
+from pydantic import Field, model_validator
 
 from services.common.settings import ServiceSettings, service_config
 
@@ -11,3 +13,28 @@ class Settings(ServiceSettings):
     model_config = service_config("SIM")
 
     http_port: int = Field(default=8001, ge=0, le=65535, description="HTTP port")
+    episodes: str | None = Field(default=None, description="Episode file (.json.gz; contextnav, CoIN-Bench or "
+                                 "InstanceNav format). Unset: generate split/n/seed at start-up")
+    split: str = Field(default="coin-seen", description="Split generated when no episode file is given")
+    n: int = Field(default=6, ge=0, le=10_000, description="Episodes generated at start-up")
+    seed: int = Field(default=0, ge=0, description="Seed of the generated episodes")
+    width_px: int = Field(default=640, ge=16, le=4096)
+    height_px: int = Field(default=480, ge=16, le=4096)
+    hfov_deg: float = Field(default=79.0, gt=1, lt=179)
+    camera_height_m: float = Field(default=0.88, gt=0.1, le=2.4, description="0.88 m; CoIN-Bench agents use 1.31 m")
+    depth_min_m: float = Field(default=0.5, ge=0.0)
+    depth_max_m: float = Field(default=5.0, gt=0.0)
+    view_radius_m: float = Field(default=1.0, gt=0.0, le=3.0,
+                                 description="An object's view region: navigable cells within this of its footprint")
+    render_threads: int = Field(default=0, ge=0, le=64, description="Ray-casting threads (0 = all cores)")
+    rgb_encoding: Literal["raw", "zlib", "png", "jpeg"] = "raw"
+    depth_encoding: Literal["raw", "zlib", "png"] = "zlib"
+    truth_encoding: Literal["raw", "zlib"] = "zlib"
+    reliable_frames: bool = Field(default=False, description="Frames with BLOCK congestion control (lock-step "
+                                  "benchmarks on a loaded machine); default DROP as DESIGN.md says")
+
+    @model_validator(mode="after")
+    def _depth(self) -> "Settings":
+        if self.depth_max_m <= self.depth_min_m:
+            raise ValueError("depth_max_m must exceed depth_min_m")
+        return self
