@@ -131,12 +131,12 @@ class EpisodeRunner:
         field_ = DistanceField.from_agent(costmap, x, y)
         recover = self.stuck.recovery_action()
         if out.accepted is not None:
-            dec = self._approach(out.accepted, field_, costmap, x, y, yaw, stop=True)
+            dec = self._approach(out.accepted, field_, costmap, x, y, yaw, stop=True, rooms=rooms)
             if dec is not None:
                 return dec if recover is None or dec.action is ActionType.STOP else \
                     Decision(recover, dec.state, "stuck recovery", dec.candidate_id)
         if out.focus is not None:
-            dec = self._approach(out.focus, field_, costmap, x, y, yaw, stop=False)
+            dec = self._approach(out.focus, field_, costmap, x, y, yaw, stop=False, rooms=rooms)
             if dec is not None:
                 return dec if recover is None else Decision(recover, dec.state, "stuck recovery", dec.candidate_id)
         if recover is not None:
@@ -167,11 +167,23 @@ class EpisodeRunner:
         return Decision(act, st, f"{goal.reason} at ({goal.x_m:.2f}, {goal.y_m:.2f}), value {goal.value:.3f}", cand)
 
     def _approach(self, inst: InstanceSummary, field_: DistanceField, costmap: CostMap, x: float, y: float,
-                  yaw: float, stop: bool) -> Decision | None:
+                  yaw: float, stop: bool, rooms: RoomView | None = None) -> Decision | None:
         """Drive to the reachable cell nearest the instance; stop there (``stop``) or face it."""
         cx, cy = float(inst.center_m[0]), float(inst.center_m[1])
         state = EpisodeState.NAVIGATING if stop else EpisodeState.VERIFYING
-        near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m)
+        near = None
+        room = instance_room(inst, rooms)
+        if rooms is not None and room >= 0:
+            # Stop in the object's own room: the cell behind a wall can be nearer in a straight line.
+            def same_room(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+                i, j = rooms.grid.to_cell(xs, ys)
+                ok = rooms.grid.inside(i, j)
+                out = np.zeros(np.shape(xs), dtype=bool)
+                out[ok] = rooms.labels[i[ok], j[ok]] == room
+                return out
+            near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m, same_room)
+        if near is None:
+            near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m)
         if near is None:
             return None     # not reachable through known space yet: keep exploring
         sx, sy, _ = near

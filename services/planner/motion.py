@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import skfmm
@@ -31,6 +32,10 @@ class MotionConfig:
     """Embodiment and planner parameters (metres, radians)."""
 
     agent_radius_m: float = 0.18
+    # How far the planner keeps the agent's centre from known obstacles. None: the agent radius (for a
+    # raw occupancy grid). A navigable grid that is already inflated by the radius (the mapping
+    # service's) needs 0 here, or doorways shrink twice.
+    inflate_m: float | None = None
     forward_m: float = 0.25
     turn_rad: float = math.radians(30.0)
     plan_cell_m: float = 0.10
@@ -72,8 +77,9 @@ class CostMap:
             np.full(obst_c.shape, 1e3)
         # A coarse obstacle cell's centre may lie up to half a cell from the real wall face.
         self.clearance_m = clear + 0.5 * self.grid.cell_m
-        self.traversable = free_c & (self.clearance_m >= cfg.agent_radius_m)
-        ramp = (self.clearance_m - cfg.agent_radius_m) / max(cfg.clearance_m, 1e-6)
+        inflate = cfg.agent_radius_m if cfg.inflate_m is None else cfg.inflate_m
+        self.traversable = free_c & (self.clearance_m >= inflate)
+        ramp = (self.clearance_m - inflate) / max(cfg.clearance_m, 1e-6)
         self.speed = np.clip(ramp, cfg.min_speed, 1.0)
 
     @staticmethod
@@ -148,9 +154,12 @@ class DistanceField:
         i, j = self.costmap.cell(x_m, y_m)
         return float(self.dist_m[i, j]) if self.costmap.inside(i, j) else math.inf
 
-    def nearest_reachable(self, x_m: float, y_m: float, max_m: float) -> tuple[float, float, float] | None:
+    def nearest_reachable(self, x_m: float, y_m: float, max_m: float,
+                          allowed: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+                          ) -> tuple[float, float, float] | None:
         """The reachable cell closest (Euclidean) to ``(x_m, y_m)`` within ``max_m``: ``(x, y, travel)``;
-        ties go to the shorter travel. None when no reachable cell is that close."""
+        ties go to the shorter travel. ``allowed(xs, ys) -> bool mask`` filters candidate cells (e.g.
+        to a room). None when no such cell is that close."""
         g = self.costmap.grid
         ci, cj = self.costmap.cell(x_m, y_m)
         n = int(math.ceil(max_m / g.cell_m)) + 1
@@ -164,6 +173,8 @@ class DistanceField:
         xs, ys = g.to_world(ii + i0, jj + j0)
         d = np.hypot(xs - x_m, ys - y_m)
         keep = d <= max_m
+        if allowed is not None:
+            keep &= np.asarray(allowed(xs, ys), dtype=bool)
         if not keep.any():
             return None
         k = np.lexsort((sub[ii, jj][keep], np.round(d[keep], 3)))[0]

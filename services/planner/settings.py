@@ -38,6 +38,8 @@ class Settings(ServiceSettings):
     room_override: bool = True
     # Embodiment and method numbers.
     agent_radius_m: float = Field(default=0.18, gt=0, le=1.0)
+    navigable_inflated: bool = Field(default=True, description="The map's navigable grid already keeps the agent "
+                                     "radius from obstacles (the mapping service's does); else the planner inflates")
     plan_cell_m: float = Field(default=0.10, gt=0, le=0.5, description="Planning grid resolution, m")
     initial_turns: int = Field(default=12, ge=0, le=48, description="Turns of the initial 360-degree look")
     frontier_max_tries: int = Field(default=3, ge=1, description="Tries before a frontier is blacklisted")
@@ -53,7 +55,7 @@ class Settings(ServiceSettings):
 
     def episode_config(self) -> EpisodeConfig:
         motion = MotionConfig(agent_radius_m=self.agent_radius_m, plan_cell_m=self.plan_cell_m,
-                              turn_rad=math.radians(30.0))
+                              turn_rad=math.radians(30.0), inflate_m=0.0 if self.navigable_inflated else None)
         exploration = ExplorationConfig(initial_turns=self.initial_turns, max_tries=self.frontier_max_tries,
                                         stall_steps=self.frontier_stall_steps)
         verify = VerifyConfig(defer_frames=self.defer_frames, same_room_geodesic_m=self.same_room_geodesic_m)

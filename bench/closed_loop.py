@@ -1,0 +1,227 @@
+"""The closed-loop episode runner behind ``contextnav run``: start sim episodes, post goals, score.
+
+It plays the part of a benchmark operator and talks to the stack only through its public interfaces:
+the simulator's HTTP API (``GET /episodes``, ``POST /episodes/{id}/start``, ``GET /episodes/{id}/result``),
+the planner's ``POST /goals``, and the simulator's ``cnav/{robot}/sim/episode`` results on the bus. It
+lives outside the planner and mapping services on purpose: those never see the simulator.
+
+Results are appended to a JSON-lines file, one line per finished episode, flushed and fsynced, so an
+interrupted run resumes where it stopped: lines already present for the same (split, seed, mode,
+ablation) configuration are skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import httpx
+
+from services.common.messages import PlannerOptions
+
+# Ablation names (the paper's Table 3 rows) -> PlannerOptions overrides.
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "nearest-frontier": {"exploration": "nearest"},
+    "no-category": {"verify_category": False},
+    "no-intrinsic": {"verify_intrinsic": False},
+    "no-extrinsic": {"verify_extrinsic": False},
+    "no-override": {"room_override": False},
+}
+
+
+class RunError(RuntimeError):
+    """The run cannot go on (stack unreachable, split unknown, ...); the text says why."""
+
+
+def options_for(mode: str, ablations: Iterable[str]) -> PlannerOptions:
+    opts: dict[str, Any] = {"mode": mode}
+    for name in ablations:
+        if name not in ABLATIONS:
+            raise RunError(f"unknown ablation {name!r}; known: {', '.join(ABLATIONS)}")
+        opts.update(ABLATIONS[name])
+    return PlannerOptions(**opts)
+
+
+def config_tag(split: str, seed: int, mode: str, ablations: Iterable[str]) -> str:
+    abl = "+".join(sorted(ablations)) or "full"
+    return f"{split}|seed={seed}|{mode}|{abl}"
+
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """Every complete line of a results file (a torn last line from a crash is ignored)."""
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(row, dict):
+            out.append(row)
+    return out
+
+
+def append_result(path: Path, row: dict[str, Any]) -> None:
+    """Append one line, flushed and fsynced before returning."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # A file that does not end in a newline (a torn write) gets one first so lines never merge.
+    needs_nl = path.exists() and path.stat().st_size > 0 and path.read_bytes()[-1:] != b"\n"
+    with open(path, "a", encoding="utf-8") as fh:
+        if needs_nl:
+            fh.write("\n")
+        fh.write(json.dumps(row, separators=(",", ":")) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """SR, SPL (means over episodes), outcome counts and steps per second of a set of result rows."""
+    n = len(rows)
+    outcomes: dict[str, int] = {}
+    for r in rows:
+        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    steps = sum(int(r.get("steps", 0)) for r in rows)
+    wall = sum(float(r.get("wall_s", 0.0)) for r in rows)
+    return {"episodes": n, "sr": (sum(bool(r["success"]) for r in rows) / n) if n else 0.0,
+            "spl": (sum(float(r["spl"]) for r in rows) / n) if n else 0.0, "outcomes": outcomes,
+            "steps_per_s": steps / wall if wall > 0 else 0.0, "steps": steps, "wall_s": wall}
+
+
+@dataclass
+class Endpoints:
+    sim_url: str
+    planner_url: str
+    zenoh_endpoint: str
+    token: str | None = None
+
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"} if self.token else {}
+
+
+@dataclass
+class EpisodeRunner:
+    """Runs episodes one at a time on one robot, lock-step through the whole stack."""
+
+    ep: Endpoints
+    robot: str = "r0"
+    step_budget_s: float = 2.0          # wall-clock allowance per simulator step before giving up
+    min_episode_s: float = 60.0
+    log: Callable[[str], None] = print
+    _http: httpx.Client = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._http = httpx.Client(timeout=60.0, headers=self.ep.headers())
+        from services.common.bus import Bus, BusSettings
+        from services.common.keys import Keys
+        from services.common.messages import EpisodeResult
+
+        self._bus = Bus(BusSettings(mode="client", connect=[self.ep.zenoh_endpoint]), "contextnav-run").open()
+        self._results = self._bus.subscribe(Keys(self.robot).episode, EpisodeResult, maxsize=64)
+
+    def close(self) -> None:
+        self._bus.close()
+        self._http.close()
+
+    def list_episodes(self, split: str, n: int, seed: int) -> list[str]:
+        try:
+            r = self._http.get(f"{self.ep.sim_url}/episodes", params={"split": split, "n": n, "seed": seed})
+        except httpx.HTTPError as exc:
+            raise RunError(f"simulator unreachable at {self.ep.sim_url}: {type(exc).__name__}") from None
+        if r.status_code != 200:
+            raise RunError(f"GET /episodes?split={split}: {r.status_code} {r.text[:200]}")
+        data = r.json()
+        items = data.get("episodes", data) if isinstance(data, dict) else data
+        ids = []
+        for it in items:
+            if isinstance(it, str):
+                ids.append(it)
+            elif isinstance(it, dict):
+                if it.get("split", split) != split:
+                    continue
+                ids.append(str(it.get("episode_id") or it.get("id")))
+        if not ids:
+            raise RunError(f"the simulator lists no episodes for split {split!r}")
+        return ids[:n]
+
+    def run_one(self, episode_id: str, options: PlannerOptions) -> dict[str, Any]:
+        """Start one episode, post its goal, wait for the scored result."""
+        while self._results.get_nowait() is not None:   # stale results of earlier episodes
+            pass
+        t0 = time.monotonic()
+        r = self._http.post(f"{self.ep.sim_url}/episodes/{episode_id}/start", json={"robot": self.robot})
+        if r.status_code != 200:
+            raise RunError(f"start {episode_id}: {r.status_code} {r.text[:200]}")
+        info = r.json()
+        goal = {"text": info.get("text") or None, "target": info.get("target"), "robot": self.robot,
+                "episode_id": episode_id, "options": options.model_dump(mode="json"), "replace": True}
+        for k in ("intrinsic_text", "extrinsic_text"):
+            if info.get(k):
+                goal[k] = info[k]
+        if not goal["text"] and not (goal.get("intrinsic_text") or goal.get("extrinsic_text")):
+            goal["text"] = info.get("target")
+        g = self._http.post(f"{self.ep.planner_url}/goals", json=goal)
+        if g.status_code != 201:
+            raise RunError(f"POST /goals for {episode_id}: {g.status_code} {g.text[:300]}")
+        goal_id = g.json()["goal_id"]
+        max_steps = int(info.get("max_steps", 500))
+        deadline = t0 + max(self.min_episode_s, max_steps * self.step_budget_s)
+        result = None
+        while time.monotonic() < deadline:
+            got = self._results.get(timeout_s=1.0)
+            if got is not None and got.msg.episode_id == episode_id:
+                result = got.msg.model_dump(mode="json")
+                break
+        wall = time.monotonic() - t0
+        if result is None:   # the bus result may have been missed: ask the simulator directly
+            rr = self._http.get(f"{self.ep.sim_url}/episodes/{episode_id}/result", params={"robot": self.robot})
+            if rr.status_code == 200:
+                result = rr.json()
+        if result is None:
+            raise RunError(f"{episode_id}: no result within {deadline - t0:.0f} s")
+        status = self._http.get(f"{self.ep.planner_url}/goals/{goal_id}")
+        planner = status.json() if status.status_code == 200 else {}
+        return {**result, "wall_s": wall, "goal_id": goal_id, "target": info.get("target"),
+                "planner_state": planner.get("state"), "planner_reason": planner.get("reason"),
+                "rejections": len(planner.get("rejections") or []), "vqa_calls": planner.get("vqa_calls", 0)}
+
+
+def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Path, ep: Endpoints,
+        robot: str = "r0", log: Callable[[str], None] = print, step_budget_s: float = 2.0) -> dict[str, Any]:
+    """Run (or resume) ``n`` episodes of ``split``; returns the summary of this configuration's rows."""
+    options = options_for(mode, ablations)
+    tag = config_tag(split, seed, mode, ablations)
+    done = {r["episode_id"] for r in read_results(out) if r.get("config") == tag}
+    runner = EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=log)
+    errors: list[str] = []
+    try:
+        ids = runner.list_episodes(split, n, seed)
+        todo = [e for e in ids if e not in done]
+        if done:
+            log(f"resuming: {len(ids) - len(todo)} of {len(ids)} episodes already in {out}")
+        for k, eid in enumerate(todo, 1):
+            try:
+                row = runner.run_one(eid, options)
+            except RunError as exc:
+                errors.append(str(exc))
+                log(f"  [{k}/{len(todo)}] {eid}: error: {exc}")
+                continue
+            row.update({"config": tag, "split": split, "seed": seed, "mode": mode, "ablations": sorted(ablations),
+                        "options": options.model_dump(mode="json")})
+            append_result(out, row)
+            log(f"  [{k}/{len(todo)}] {eid}: {row['outcome']} spl={row['spl']:.3f} steps={row['steps']} "
+                f"({row['steps'] / max(row['wall_s'], 1e-9):.1f} steps/s)")
+    finally:
+        runner.close()
+    rows = [r for r in read_results(out) if r.get("config") == tag and r.get("episode_id") in set(ids)]
+    summary = summarize(rows)
+    summary.update({"config": tag, "split": split, "seed": seed, "mode": mode, "ablations": sorted(ablations),
+                    "errors": errors, "out": str(out)})
+    return summary
