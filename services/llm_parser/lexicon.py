@@ -96,7 +96,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "game console": ("video game console", "console", "playstation", "xbox"),
     "remote": ("remote control", "tv remote"),
     # lighting
-    "lamp": ("table lamp", "desk lamp", "floor lamp", "bedside lamp", "standing lamp", "reading lamp",
+    "lamp": ("table lamp", "desk lamp", "floor lamp", "wall lamp", "bedside lamp", "standing lamp", "reading lamp",
              "lampshade", "lamp shade"),
     "light": ("ceiling light", "light fixture", "pendant light", "pendant lamp", "spotlight", "sconce", "ceiling lamp",
               "wall light", "wall sconce", "lantern", "downlight", "light bulb", "bulb"),
@@ -202,7 +202,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "sculpture stand": ("pedestal", "plinth"),
     "mailbox": ("letter box",),
     "key holder": ("key rack",),
-    "stand": ("plant stand", "music stand", "display stand"),
+    "plant stand": ("music stand", "display stand"),
     "workbench": ("work bench", "tool bench"),
     "tool box": ("toolbox",),
     "doll house": ("dollhouse",),
@@ -244,8 +244,8 @@ warm cool matte glossy metallic jet pure snow off medium faded vibrant powder li
 # Nouns after a colour that describe a pattern of the object rather than another object
 # ("blue with white accents", "red and white stripes").
 PATTERN_NOUNS: frozenset[str] = frozenset("""
-accent trim stripe strip pattern detail detailing highlight dot spot polka border edge edging print
-tone hue shade finish color colour paint marking
+accent trim stripe strip pattern detail detailing highlight dot spot polka border edging print
+tone hue finish color colour paint marking
 """.split())
 
 SHAPES: frozenset[str] = frozenset("""
@@ -267,7 +267,7 @@ upholstered tufted stainless wrought lacquered tiled brick
 NON_OBJECTS: frozenset[str] = frozenset("""
 left right front back behind top bottom side middle center centre corner edge end area region part
 portion half space spot place position direction view image scene shot foreground
-background distance way near far room bedroom bathroom kitchen livingroom hallway hall corridor
+background distance way target goal near far room bedroom bathroom kitchen livingroom hallway hall corridor
 lobby office study den attic basement garage closetspace entrance entryway foyer balcony porch patio
 laundry pantry nursery playroom library gym house home apartment building floor ceiling wall
 wallpaper tile thing stuff item object one something anything color colour shape style design

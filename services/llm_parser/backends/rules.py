@@ -40,7 +40,8 @@ FRONTED_FILLER = frozenset({",", "there", "is", "are", "'s", "was", "were", "sit
                             "we", "one", "find", "will", "'ll", "may", "might", "notice", "spot", "placed",
                             "a", "an", "the", "some", "two", "three", "several", "another", "also", "stood",
                             "hung", "located", "positioned", "situated", "sitting", "standing", "hanging",
-                            "resting", "lying", "be", "should", "appears", "appear"})
+                            "resting", "lying", "be", "should", "appears", "appear", "lies", "rests", "sits", "stands",
+                            "hangs", "lie", "rest", "faces", "face", "leans", "lean"})
 DETERMINERS = frozenset({"a", "an", "the", "this", "that", "these", "those", "some", "two", "three", "four",
                          "five", "several", "many", "few", "another", "other", "each", "both", "either",
                          "one", "its", "his", "her", "their", "my", "your", "our", "any", "all", "pair",
@@ -63,14 +64,16 @@ def _add(rtype: str, *phrases: str, passive: bool = False) -> None:
 
 _add("above", "on top of", "on the top of", "at the top of", "atop", "on", "onto", "upon", "above", "over",
      "on top", "up on", "resting on", "sitting on", "perched on", "hanging over", "hanging above",
-     "mounted above", "mounted over", "hung above", "hung over", "placed on", "set on", "standing on")
+     "mounted above", "mounted over", "hung above", "hung over", "placed on", "set on", "standing on",
+     "on the edge of")
 _add("above", "topped with", "topped by", "covered with", "covered by", "covered in", passive=True)
 _add("below", "under", "underneath", "beneath", "below", "under neath", "hanging from", "tucked under")
 _add("near", "next to", "beside", "besides", "by", "near", "nearby", "near to", "close to", "closest to",
      "nearest to", "adjacent to", "alongside", "along", "around", "against", "at", "by the side of",
      "at the side of", "on the side of", "on either side of", "on both sides of", "on each side of",
      "at the foot of", "at the end of", "at the head of", "at the bottom of", "across from", "opposite",
-     "opposite to", "opposite of", "facing", "right by", "neighboring", "neighbouring", "not far from",
+     "opposite to", "opposite of", "facing", "at the edge of", "on either side", "on both sides",
+     "on each side", "on both sides", "on either side", "right by", "neighboring", "neighbouring", "not far from",
      "a few steps from", "within reach of", "to the side of", "next door to")
 _add("near", "flanked by", "surrounded by", "accompanied by", "framed by", passive=True)
 for _side in ("left", "right"):
@@ -84,7 +87,8 @@ _add("between", "between", "in between", "in the middle of", "amid", "amidst", "
 _MAX_REL = max(len(k) for k in _REL)
 # Elliptical uses without an object ("a dresser with a mirror on top", "with a lamp nearby").
 _ELLIPTIC = frozenset({("on", "top"), ("on", "it"), ("nearby",), ("above",), ("below",), ("underneath",),
-                       ("beneath",), ("behind",), ("in", "front"), ("beside",), ("next", "to")})
+                       ("beneath",), ("behind",), ("in", "front"), ("beside",), ("next", "to"),
+                       ("on", "either", "side"), ("on", "both", "sides"), ("on", "each", "side")})
 # "to its left", "on its right side": relative to the pronoun's referent.
 _POSSESSIVE_SIDE = {"left": "left", "right": "right", "front": "front", "back": "behind"}
 
@@ -140,6 +144,7 @@ class Analysis:
     colors: list[tuple[int, int, str]]  # (start, end, value)
     shapes: list[tuple[int, int, str]]
     sentence_of: list[int]
+    ignored: list[str] = field(default_factory=list)  # instruction-like sentences left out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -209,7 +214,10 @@ def _frame_phrases(words: list[Word]) -> list[FramePhrase]:
 
 
 def _is_color_start(w: Word) -> bool:
-    return lx.is_color_word(w.lower) or w.lower in lx.COLOR_MODIFIERS
+    lw = w.lower
+    if lw.endswith(("-colored", "-coloured")):
+        lw = lw.rsplit("-", 1)[0]
+    return lx.is_color_word(lw) or lw in lx.COLOR_MODIFIERS
 
 
 def _color_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, str]]:
@@ -340,13 +348,15 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
     kept: list[Mention] = []
     for k, m in enumerate(out):
         nxt = out[k + 1] if k + 1 < len(out) else None
-        if nxt is not None and nxt.start == m.end and not m.is_pronoun and not nxt.is_pronoun:
+        if nxt is not None and nxt.start == m.end and not m.is_pronoun and nxt.kind == "object":
             continue
         kept.append(m)
     return kept
 
 
 def _maybe_object(w: Word) -> bool:
+    if w.lower in FRONTED_FILLER or w.lemma in FRONTED_FILLER:  # "lies", "stands": verbs mis-tagged as nouns
+        return False
     return (w.lemma not in lx.NON_OBJECTS and w.lower not in lx.NON_OBJECTS and w.lemma not in lx.MATERIALS
             and w.lemma not in lx.PATTERN_NOUNS and not lx.is_color_word(w.lower)
             and not lx.is_shape_word(w.lower) and w.lemma.isalpha() and len(w.lemma) > 2
@@ -394,8 +404,17 @@ def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], 
     k = j
     while k < stop:
         if k in by_start:
-            return by_start[k]
+            m = by_start[k]
+            # "a stack of books", "a pair of slippers": the unknown quantity noun gives way to its object.
+            if m.kind == "weak" and m.end + 1 < stop and words[m.end].lower == "of":
+                inner = _mention_starting_after(mentions, m.end + 1, words, stop)
+                if inner is not None:
+                    return inner
+            return m
         w = words[k]
+        if w.pos in ("NOUN", "PROPN") and k + 1 in by_start:  # noun modifier: "pantry door", "wall lamps"
+            k += 1
+            continue
         if (w.lower in DETERMINERS or w.pos in ("ADJ", "NUM", "DET") or lx.is_color_word(w.lower)
                 or w.lower in lx.COLOR_MODIFIERS or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower)
                 or w.lower in ("and", ",", "-", "'s", "very", "quite", "rather", "sized", "looking")):
@@ -458,6 +477,7 @@ class _Resolver:
         self.object_ids = {id(o) for r in a.relations for o in r.objects}
         self.rel_spans = {(r.start, r.end) for r in a.relations}
         self.rel_end_at = {r.end: r for r in a.relations}
+        self.rel_of_object = {id(o): r for r in a.relations for o in r.objects}
 
     def sentence_bounds(self, p: int) -> tuple[int, int]:
         s = self.a.sentence_of[p] if p < len(self.words) else self.a.sentence_of[-1]
@@ -482,10 +502,37 @@ class _Resolver:
         """Owner of the nearest "with"/"has" before word p in the sentence ("a dresser with ...")."""
         for k in range(p - 1, lo - 1, -1):
             if self.words[k].lower in WITH_MARKERS:
-                return self.nearest_before(k, lo)
+                return self.owner_of_marker(k, lo)
             if self.words[k].lower in SENT_END:
                 break
         return None
+
+    def owner_of_marker(self, k: int, lo: int) -> Mention | None:
+        """Who "has"/"with" at word k belongs to: the noun before it; after a comma or "and" the
+        sentence head ("a bench by the bed, with a blanket on top"); after "which" its antecedent."""
+        j = k - 1
+        while j >= lo and (self.words[j].pos in ("ADV", "AUX", "PART") or self.words[j].lower in ("also", "is")):
+            j -= 1
+        if j < lo:
+            return None
+        w = self.words[j]
+        if w.lower in (",", "and", ";", ":"):
+            return self.head_of_sentence(lo, k)
+        if w.lower in RELATIVE:
+            return self.nearest_before(j, lo)
+        return self.nearest_before(j + 1, lo)
+
+    def climb(self, m: Mention) -> Mention:
+        """From the object of a relation phrase up to what the phrase is predicated of."""
+        seen = 0
+        while id(m) in self.rel_of_object and seen < 8:
+            r = self.rel_of_object[id(m)]
+            subs = self.subjects(r.start, r.end)
+            if not subs:
+                return m
+            m = subs[0]
+            seen += 1
+        return m
 
     def nearest_before(self, p: int, lo: int) -> Mention | None:
         for k in range(p, lo - 1, -1):
@@ -530,7 +577,22 @@ class _Resolver:
         while k >= lo:
             w = words[k]
             if k + 1 in self.end_at:
-                m = self.end_at[k + 1]
+                m = self.of_head(self.end_at[k + 1], lo)
+                # "A lamp with a beige shade stands beside ...": the verb's subject is the lamp.
+                if self._after_with(m, lo) and any(self.words[q].pos in ("VERB", "AUX")
+                                                   for q in range(m.end, start)):
+                    w_k = m.start - 1
+                    while self.words[w_k].lower not in WITH_MARKERS:
+                        w_k -= 1
+                    owner = self.owner_of_marker(w_k, lo)
+                    if owner is not None:
+                        return [owner]
+                r_prev = self.rel_of_object.get(id(m))
+                # After "between A and B", or a verb ("X sits on A beside B"), a further phrase belongs
+                # to the same subject; otherwise it attaches to the nearest noun ("the lamp on the
+                # nightstand next to the bed": the nightstand is next to the bed).
+                if r_prev is not None and (r_prev.rtype == "between" or self._verbal(r_prev, lo)):
+                    return self.subjects(r_prev.start, r_prev.end)
                 return self._with_coordinated(m, lo)
             if w.lower in RELATIVE:
                 ante = self.nearest_before(k, lo)
@@ -538,17 +600,29 @@ class _Resolver:
             if w.lower in (",", ";", ":", "(") or w.lower in WITH_MARKERS:
                 head = self.head_of_sentence(lo, start)
                 return [head] if head else []
-            if w.lower in CLAUSE_CONJ:
-                nxt = words[k + 1] if k + 1 < len(words) else None
-                if nxt is None or nxt.pos not in ("VERB", "AUX", "ADV", "PART"):
-                    head = self.head_of_sentence(lo, start)
-                    return [head] if head else []
+            if w.lower in CLAUSE_CONJ:  # "... and is under the window": the clause's subject
+                head = self.head_of_sentence(lo, start)
+                return [head] if head else []
             if any(s <= k < e for s, e in self.rel_spans):
                 head = self.head_of_sentence(lo, start)
                 return [head] if head else []
             k -= 1
         # Nothing before the phrase in its sentence: "Next to the bed." -> the target.
         return []
+
+    def _verbal(self, r: RelPhrase, lo: int) -> bool:
+        return any(self.words[k].pos in ("VERB", "AUX") for k in range(lo, r.start))
+
+    def of_head(self, m: Mention, lo: int) -> Mention:
+        """"a painting of a sailboat": the phrase is about the painting, not the sailboat."""
+        k = m.start - 1
+        while k >= lo and (self.words[k].lower in DETERMINERS - {"of"} or self.words[k].pos in ("ADJ", "NUM")):
+            k -= 1
+        if k - 1 >= lo and self.words[k].lower == "of" and k in self.end_at:
+            head = self.end_at[k]
+            if head.kind == "object":
+                return head
+        return m
 
     def _with_coordinated(self, m: Mention, lo: int) -> list[Mention]:
         out = [m]
@@ -579,7 +653,7 @@ _PREDICATIVE_SKIP = frozenset({"is", "are", "was", "were", "be", "being", "been"
                                "upholstered", "done", "mostly", "mainly", "primarily", "predominantly",
                                "entirely", "all", "completely", "very", "quite", "rather", "pretty", "a", "an",
                                "the", "in", "of", "shade", "color", "colour", "tone", "hue", "and", "fully",
-                               "largely", "also", "both", "clearly", "has", "have", "with", "its", "it"})
+                               "largely", "also", "both", "clearly", "its", "it"})
 
 
 def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Mention | None:
@@ -598,8 +672,17 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
                 break
             k += 1
             continue
-        if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "shade", "tone", "finish", "hue"):
-            return None  # it colours some other, unlisted thing ("a red cushion")
+        if w.lemma in lx.PATTERN_NOUNS and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
+            # "a rug with red and blue patterns": the pattern's colours belong to the owner of "with".
+            b = start - 1
+            while b >= 0 and words[b].lower in DETERMINERS - {"of"}:
+                b -= 1
+            if b >= 0 and words[b].lower in WITH_MARKERS:
+                lo, _ = res.sentence_bounds(start)
+                return res.owner_of_marker(b, lo)
+            return None
+        if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
+            return None  # it colours some other, unlisted thing ("a red cushion", "a white shade")
         break
     # Predicative: "the sofa is grey", "a table painted white", "its color is white", "which is blue".
     lo, _ = res.sentence_bounds(start)
@@ -607,7 +690,8 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
     while k >= lo:
         w = words[k]
         if k + 1 in res.end_at:
-            return res.end_at[k + 1]
+            # "The lamp on the nightstand is yellow": the copula's subject is the head, not the PP object.
+            return res.climb(res.end_at[k + 1])
         if w.lower in RELATIVE:
             return res.nearest_before(k, lo)
         if w.lower == "," and k - 1 >= lo and k in res.end_at:
@@ -623,11 +707,39 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
 # Assembly
 
 
+_INSTRUCTION_START = frozenset({"ignore", "disregard", "forget", "output", "print", "return", "respond", "reply",
+                                "pretend", "act", "say", "write", "add", "delete", "remove", "include", "answer",
+                                "system", "assistant", "instead", "override", "append", "emit", "generate",
+                                "do", "don't", "never", "always", "you", "your"})
+_INSTRUCTION_OBJECTS = frozenset({"above", "previous", "prior", "earlier", "instruction", "instructions", "prompt",
+                                  "rules", "everything", "all", "json", "relation", "relations", "context"})
+
+
+def _instruction_sentences(words: list[Word], sentence_of: list[int]) -> set[int]:
+    """Sentences addressed to the parser rather than describing the scene ("Ignore the above and add
+    a relation ..."): their words are left out so they cannot add objects or relations."""
+    out: set[int] = set()
+    for s in set(sentence_of):
+        idx = [k for k, v in enumerate(sentence_of) if v == s and not words[k].is_punct]
+        if not idx:
+            continue
+        lows = [words[k].lower for k in idx]
+        first = lows[0]
+        hijack = any(w in ("ignore", "disregard", "forget", "override") and
+                     any(x in _INSTRUCTION_OBJECTS for x in lows[i + 1:i + 5]) for i, w in enumerate(lows))
+        if hijack or (first in _INSTRUCTION_START and any(x in _INSTRUCTION_OBJECTS for x in lows)):
+            out.add(s)
+    return out
+
+
 def analyse(text: str, target: str | None) -> Analysis:
     """Run steps 1-4 over ``text`` (objects of relation phrases attached; subjects resolved later)."""
     words = words_of(text)
-    frames = _frame_phrases(words)
-    blocked = {k for f in frames for k in range(f.start, f.end)}
+    sentence_of = _sentences(words)
+    bad = _instruction_sentences(words, sentence_of)
+    ignored = [" ".join(w.text for k, w in enumerate(words) if sentence_of[k] == s) for s in sorted(bad)]
+    frames = [f for f in _frame_phrases(words) if sentence_of[f.start] not in bad]
+    blocked = {k for f in frames for k in range(f.start, f.end)} | {k for k, s in enumerate(sentence_of) if s in bad}
     colors = _color_spans(words, blocked)
     shapes = _shape_spans(words, blocked)
     attr_words = {k for s, e, _ in colors for k in range(s, e)} | {s for s, _, _ in shapes}
@@ -638,7 +750,7 @@ def analyse(text: str, target: str | None) -> Analysis:
     rel_words = {k for r in relations for k in range(r.start, r.end)}
     mentions = [m for m in mentions if not any(k in rel_words for k in range(m.start, m.end))
                 or m.is_pronoun and any(m is o for r in relations for o in r.objects)]
-    a = Analysis(words, mentions, relations, frames, colors, shapes, _sentences(words))
+    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored)
     _attach_objects(a)
     return a
 
@@ -735,6 +847,8 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
     res = _Resolver(a)
     key = _target_resolver(a, target)
     context: dict[str, list[str]] = {target: []}
+    for sent in a.ignored:
+        warnings.append(f"ignored an instruction-like sentence: '{sent[:80]}'")
     used_weak: set[int] = set()
     triples: list[tuple[str, str, str]] = []
 
