@@ -252,8 +252,7 @@ def _word(rng: np.random.Generator, target: SceneObject, tname: str, color: str 
     if attr_bits:
         shapes.append(lambda: f"Go to the {tname} that is {' and '.join(attr_bits)}. It {_join(preds)}.")
         shapes.append(lambda: f"The {tname} I am looking for is {' and '.join(attr_bits)}. "
-                              + " ".join(f"It {p}." for p in preds[:2]) + (f" It also {preds[2]}." if len(preds) > 2
-                                                                            else ""))
+                              + " ".join(f"It {p}." for p in preds[:2]) + (f" {_also(preds[2])}." if len(preds) > 2 else ""))
         shapes.append(lambda: f"Look for {_article(tname)} {tname}{in_room}. It is {' and '.join(attr_bits)}. "
                               f"You will see it {_join(clauses)}.")
     shapes.append(lambda: f"There is {_article(np_full)} {np_full}{in_room}; it {_join(preds)}.")
@@ -269,6 +268,11 @@ def _word(rng: np.random.Generator, target: SceneObject, tname: str, color: str 
                          v, anchor)
     facts.words = len(text.split())
     return facts
+
+
+def _also(pred: str) -> str:
+    """"It is also next to the bed" / "It also has a lamp on it"."""
+    return f"It is also {pred[3:]}" if pred.startswith("is ") else f"It also {pred}"
 
 
 def _join(parts: list[str]) -> str:

@@ -2,8 +2,9 @@
 
 One :class:`Renderer` per scene: the acceleration structure, the per-triangle colours, normals and
 instance ids and the camera-frame ray directions are built once; a frame is one ``cast_rays`` call plus
-vectorised shading. Shading is Lambertian: ambient + a fixed key light + a head light, from the
-triangle's outward normal and the object's colour.
+vectorised shading. Shading is flat Lambertian per triangle: ambient + a fixed key light + a head light
+(from the triangle's outward normal, the direction to the camera and the object's colour), computed for
+the few thousand triangles once per frame and gathered per pixel.
 """
 
 from __future__ import annotations
@@ -64,12 +65,14 @@ class Renderer:
         self._normals = np.vstack([mesh.normals, np.zeros((1, 3), np.float32)]).astype(np.float32)
         self._ids = np.concatenate([mesh.ids, np.zeros(1, np.int32)]).astype(np.int32)
         self._n_tri = len(mesh.triangles)
+        cent = mesh.vertices[mesh.triangles].mean(axis=1)
+        self._centroids = np.vstack([cent, np.zeros((1, 3))]).astype(np.float32)
+        self._base_shade = (0.30 + 0.35 * np.maximum(self._normals @ _KEY_LIGHT, 0.0)).astype(np.float32)
         intr = self.camera.intrinsics
         u, v = np.meshgrid(np.arange(intr.width_px, dtype=np.float32), np.arange(intr.height_px, dtype=np.float32))
         # Camera-frame directions with z = 1, so the ray parameter at a hit *is* the pinhole depth.
         self._dirs_cam = np.stack([(u - intr.cx_px) / intr.fx_px, (v - intr.cy_px) / intr.fy_px,
                                    np.ones_like(u)], axis=-1).reshape(-1, 3)
-        self._inv_norm = (1.0 / np.linalg.norm(self._dirs_cam, axis=1)).astype(np.float32)
         self._rays = np.empty((self._dirs_cam.shape[0], 6), dtype=np.float32)
         self.frames = 0
         # The first cast builds the BVH; do it now so frame timings are steady.
@@ -88,23 +91,20 @@ class Renderer:
         with self._lock:
             hit = self._cast(T)
             t = hit["t_hit"].numpy()
-            prim = hit["primitive_ids"].numpy()
-            dirs = self._rays[:, 3:].copy()
+            # "No hit" is 0xFFFFFFFF, i.e. -1 as int32: it indexes the trailing background row.
+            prim = hit["primitive_ids"].numpy().view(np.int32)
             self.frames += 1
-        idx = np.where(prim == INVALID, self._n_tri, prim).astype(np.int64)
         h, w = cam.height_px, cam.width_px
-        depth = np.where(np.isfinite(t), t, 0.0).astype(np.float32)
-        n = self._normals[idx]
-        view = -(dirs * self._inv_norm[:, None])
-        head = np.abs(np.einsum("ij,ij->i", n, view))
-        key = np.maximum(n @ _KEY_LIGHT, 0.0)
-        shade = np.minimum(0.30 + 0.35 * key + 0.45 * head, 1.0)
-        # Gentle fall-off with distance, like a room light.
-        shade *= 1.0 / (1.0 + 0.03 * depth)
-        rgb = (self._colors[idx] * (shade[:, None] * 255.0)).clip(0, 255).astype(np.uint8).reshape(h, w, 3)
-        ids = self._ids[idx].reshape(h, w)
-        depth = depth.reshape(h, w)
-        depth[(depth < cam.depth_min_m) | (depth > cam.depth_max_m)] = 0.0
+        # Flat Lambert shading per triangle for this camera: ambient + key light + head light.
+        to_cam = T[:3, 3].astype(np.float32) - self._centroids
+        to_cam /= np.maximum(np.linalg.norm(to_cam, axis=1, keepdims=True), 1e-6)
+        head = np.abs(np.einsum("ij,ij->i", self._normals, to_cam))
+        shade = np.minimum(self._base_shade + 0.45 * head, 1.0)
+        tri_rgb = (self._colors * (shade[:, None] * 255.0)).clip(0, 255).astype(np.uint8)
+        rgb = np.take(tri_rgb, prim, axis=0).reshape(h, w, 3)
+        ids = np.take(self._ids, prim).reshape(h, w)
+        depth = t.reshape(h, w).copy()
+        depth[~((depth >= cam.depth_min_m) & (depth <= cam.depth_max_m))] = 0.0
         return RenderedFrame(rgb, depth, ids, T)
 
 
