@@ -145,6 +145,7 @@ class Analysis:
     shapes: list[tuple[int, int, str]]
     sentence_of: list[int]
     ignored: list[str] = field(default_factory=list)  # instruction-like sentences left out
+    ignored_spans: list[tuple[int, int]] = field(default_factory=list)  # their character spans
 
 
 # --------------------------------------------------------------------------------------------------
@@ -737,7 +738,9 @@ def analyse(text: str, target: str | None) -> Analysis:
     words = words_of(text)
     sentence_of = _sentences(words)
     bad = _instruction_sentences(words, sentence_of)
-    ignored = [" ".join(w.text for k, w in enumerate(words) if sentence_of[k] == s) for s in sorted(bad)]
+    spans = [(min(w.start_char for k, w in enumerate(words) if sentence_of[k] == s),
+              max(w.end_char for k, w in enumerate(words) if sentence_of[k] == s)) for s in sorted(bad)]
+    ignored = [text[a:b] for a, b in spans]
     frames = [f for f in _frame_phrases(words) if sentence_of[f.start] not in bad]
     blocked = {k for f in frames for k in range(f.start, f.end)} | {k for k, s in enumerate(sentence_of) if s in bad}
     colors = _color_spans(words, blocked)
@@ -750,7 +753,7 @@ def analyse(text: str, target: str | None) -> Analysis:
     rel_words = {k for r in relations for k in range(r.start, r.end)}
     mentions = [m for m in mentions if not any(k in rel_words for k in range(m.start, m.end))
                 or m.is_pronoun and any(m is o for r in relations for o in r.objects)]
-    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored)
+    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored, spans)
     _attach_objects(a)
     return a
 
