@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     gen_s = time.perf_counter() - t
     out = {"frames_per_s": round(args.frames / total, 2), "frame_ms_median": round(fr["median"], 2),
            "frame_ms_p95": round(fr["p95"], 2), "width": args.width, "height": args.height,
-           "triangles": int(len(scene.mesh.triangles)), "scene_build_s": round(build_s, 3),
+           "triangles": len(scene.mesh.triangles), "scene_build_s": round(build_s, 3),
            "episode_gen_s": round(gen_s / len(es.episodes), 4), "episodes": len(es.episodes),
            "episodes_total_s": round(gen_s, 3)}
     if args.json:

@@ -48,7 +48,7 @@ class Rect:
     def center(self) -> tuple[float, float]:
         return ((self.x0 + self.x1) / 2, (self.y0 + self.y1) / 2)
 
-    def shrink(self, m: float) -> "Rect":
+    def shrink(self, m: float) -> Rect:
         return Rect(self.x0 + m, self.y0 + m, self.x1 - m, self.y1 - m)
 
     def contains(self, x: float, y: float, margin: float = 0.0) -> bool:

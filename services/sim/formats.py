@@ -23,8 +23,16 @@ import math
 from pathlib import Path
 from typing import Any
 
-from services.sim.episodes import (SPLITS, CaptionTruth, Episode, EpisodeFileError, EpisodeSet, StartPose,
-                                   from_data, read_json)
+from services.sim.episodes import (
+    SPLITS,
+    CaptionTruth,
+    Episode,
+    EpisodeFileError,
+    EpisodeSet,
+    StartPose,
+    from_data,
+    read_json,
+)
 
 
 def habitat_to_floor(position: list[float], rotation: list[float] | None) -> StartPose:
@@ -36,7 +44,7 @@ def habitat_to_floor(position: list[float], rotation: list[float] | None) -> Sta
         if not isinstance(rotation, list) or len(rotation) != 4 or not all(isinstance(v, (int, float))
                                                                             for v in rotation):
             raise ValueError("start_rotation must be a quaternion [x, y, z, w]")
-        qx, qy, qz, qw = (float(v) for v in rotation)
+        _, qy, _, qw = (float(v) for v in rotation)
         theta = 2.0 * math.atan2(qy, qw)
     yaw = (theta + math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
     return StartPose(x_m=float(position[0]), y_m=-float(position[2]), yaw_rad=yaw)

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from scipy import ndimage
 
 from services.common.geometry import GridSpec
@@ -529,7 +528,7 @@ def _kitchen(f: RoomFurnisher) -> None:
         cabs = [o for o in row if o.category == "kitchen cabinet"]
         order = [cabs[int(k)] for k in f.rng.permutation(len(cabs))]
         if order and f.maybe(0.8):
-            sink = f.on_top_sink(order.pop())
+            f.on_top_sink(order.pop())
         if order and f.maybe(0.6):
             f.on_top("microwave", order.pop())
         if order and f.maybe(0.4):

@@ -10,8 +10,8 @@ obstacle, the agent's disc never enters a wall or a piece of furniture.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from services.common.geometry import wrap_angle
 

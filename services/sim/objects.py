@@ -14,8 +14,9 @@ of the ``coin-seen-synonyms`` split may use instead.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 

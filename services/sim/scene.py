@@ -16,7 +16,14 @@ from scipy import ndimage
 from services.common.geometry import GridSpec
 from services.sim.building import WALL_HEIGHT_M, Building, generate_building
 from services.sim.furnish import SceneObject, furnish
-from services.sim.geodesic import AGENT_RADIUS_M, CELL_M, cells_within, geodesic_field, navigable_from_obstacles, rasterize_boxes
+from services.sim.geodesic import (
+    AGENT_RADIUS_M,
+    CELL_M,
+    cells_within,
+    geodesic_field,
+    navigable_from_obstacles,
+    rasterize_boxes,
+)
 from services.sim.mesh import MeshBuilder, TriMesh
 
 VIEW_RADIUS_M = 1.0  # an object's view region: navigable cells of its room within this of its footprint

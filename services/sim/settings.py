@@ -34,7 +34,7 @@ class Settings(ServiceSettings):
                                   "benchmarks on a loaded machine); default DROP as DESIGN.md says")
 
     @model_validator(mode="after")
-    def _depth(self) -> "Settings":
+    def _depth(self) -> Settings:
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError("depth_max_m must exceed depth_min_m")
         return self

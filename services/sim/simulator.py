@@ -20,7 +20,8 @@ from services.common.messages import EpisodeResult, TruthObject
 from services.sim.episodes import Episode
 from services.sim.geodesic import lookup
 from services.sim.metrics import score
-from services.sim.motion import AgentPose, step as motion_step
+from services.sim.motion import AgentPose
+from services.sim.motion import step as motion_step
 from services.sim.render import CameraSpec, RenderedFrame, Renderer
 from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
 

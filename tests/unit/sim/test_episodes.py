@@ -4,11 +4,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
-from services.sim.episodes import (INSTANCENAV, SEEN, SPLITS, UNSEEN, EpisodeFileError, EpisodeSet, dumps, from_data,
-                                   generate, save)
+from services.sim.episodes import (
+    INSTANCENAV,
+    SEEN,
+    SPLITS,
+    UNSEEN,
+    EpisodeFileError,
+    EpisodeSet,
+    dumps,
+    from_data,
+    generate,
+    save,
+)
 from services.sim.formats import load
 from services.sim.objects import SYNONYMS
 from services.sim.scene import build_scene

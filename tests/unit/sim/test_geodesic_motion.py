@@ -60,7 +60,7 @@ def test_rasterize_and_inflate() -> None:
 
 
 def test_turns_and_forward_in_open_space() -> None:
-    free = lambda x, y: True  # noqa: E731
+    free = lambda x, y: True
     p = AgentPose(0.0, 0.0, 0.0)
     r = step(p, "forward", free)
     assert (r.pose.x_m, r.pose.y_m, r.moved_m, r.collided) == (pytest.approx(0.25), 0.0, pytest.approx(0.25), False)
@@ -74,7 +74,7 @@ def test_turns_and_forward_in_open_space() -> None:
 
 def test_forward_is_blocked_without_sliding() -> None:
     wall_at = 0.12
-    nav = lambda x, y: x < wall_at  # noqa: E731
+    nav = lambda x, y: x < wall_at
     r = step(AgentPose(0.0, 0.0, 0.0), "forward", nav)
     assert r.collided and r.pose.x_m == pytest.approx(0.10) and r.pose.y_m == 0.0
 

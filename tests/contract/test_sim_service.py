@@ -1,0 +1,106 @@
+"""The sim service as wired: HTTP routes and the lock-step over a real Zenoh session on loopback."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from services.common.bus import Bus, BusSettings
+from services.common.codec import depth_from_wire
+from services.common.keys import Keys
+from services.common.messages import Action, ActionType, EpisodeResult, Frame, SimTruth
+from services.sim.episodes import generate
+from services.sim.service import build_app
+from services.sim.settings import Settings
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def stack():
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    eps = generate("coin-seen", 2, seed=31).episodes
+    settings = Settings(http_port=0, width_px=96, height_px=72, robot="r0")
+    app = build_app(settings, BusSettings(mode="peer", listen=[endpoint], connect=[]), episodes=eps)
+    with TestClient(app) as client:
+        bus = Bus(BusSettings(mode="peer", connect=[endpoint], listen=[]), name="test").open()
+        try:
+            yield client, bus, eps
+        finally:
+            bus.close()
+
+
+def _frame(client, bus, frames, ep_id: str, robot: str, step: int, timeout_s: float = 10.0):
+    """Next frame of ``step``; asks the sim to publish again while the subscription is still matching."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = frames.get(timeout_s=0.5)
+        if got is not None and got.msg.step == step and got.msg.episode_id == ep_id:
+            return got
+        if got is None:
+            client.post(f"/episodes/{ep_id}/frame", params={"robot": robot})
+    raise AssertionError(f"no frame {step} within {timeout_s} s")
+
+
+def test_http_routes_and_errors(stack) -> None:
+    client, _, eps = stack
+    r = client.get("/episodes")
+    assert r.status_code == 200 and r.json()["total"] == 2
+    assert client.get("/episodes/nope").status_code == 404
+    assert client.post("/episodes/nope/start", json={}).status_code == 404
+    r = client.post(f"/episodes/{eps[0].episode_id}/start", json={"robot": "bad robot!"})
+    assert r.status_code == 422 and "robot" in r.json()["detail"]
+    r = client.post(f"/episodes/{eps[0].episode_id}/start", json={"robot": "r0", "extra": 1})
+    assert r.status_code == 422
+    assert client.get(f"/episodes/{eps[0].episode_id}/result", params={"robot": "zz"}).status_code == 404
+    assert client.post(f"/episodes/{eps[1].episode_id}/frame", params={"robot": "nobody"}).status_code == 409
+    assert client.get("/health").status_code == 200
+
+
+def test_lock_step_episode_over_the_bus(stack) -> None:
+    client, bus, eps = stack
+    ep = eps[0]
+    robot = "r7"
+    k = Keys(robot)
+    frames = bus.subscribe(k.frames, Frame, maxsize=16, drop_oldest=True)
+    truth = bus.subscribe(k.sim_truth, SimTruth, maxsize=16, drop_oldest=True)
+    results = bus.subscribe(k.episode, EpisodeResult, maxsize=4)
+    actions = bus.publisher(k.action, reliable=True)
+    time.sleep(0.3)
+    r = client.post(f"/episodes/{ep.episode_id}/start", json={"robot": robot})
+    assert r.status_code == 200
+    body = r.json()
+    assert body["text"] == ep.instruction and body["target"] == ep.target_name and body["robot"] == robot
+    assert (body["max_steps"], body["success_radius_m"]) == (500, 0.25)
+    f0 = _frame(client, bus, frames, ep.episode_id, robot, 0)
+    assert f0.arrays["rgb"].shape == (72, 96, 3) and f0.arrays["depth"].dtype.name == "uint16"
+    assert depth_from_wire(f0.arrays["depth"]).max() <= 5.0
+    assert (f0.msg.pose.x_m, f0.msg.pose.y_m) == pytest.approx((ep.start.x_m, ep.start.y_m))
+    t0 = truth.get(timeout_s=5.0)
+    assert t0 is not None and t0.arrays["instance_ids"].shape == (72, 96)
+    assert actions.wait_matched(5.0)
+    actions.put(Action(episode_id=ep.episode_id, step=0, robot=robot, action=ActionType.TURN_LEFT))
+    f1 = _frame(client, bus, frames, ep.episode_id, robot, 1)
+    assert f1.msg.pose.yaw_rad != pytest.approx(f0.msg.pose.yaw_rad)
+    # A duplicate of step 0 and an action for another robot's namespace are dropped, not applied.
+    actions.put(Action(episode_id=ep.episode_id, step=0, robot=robot, action=ActionType.FORWARD))
+    actions.put(Action(episode_id=ep.episode_id, step=1, robot=robot, action=ActionType.STOP))
+    res = results.get(timeout_s=10.0)
+    assert res is not None and res.msg.episode_id == ep.episode_id and res.msg.steps == 2
+    assert res.msg.outcome.value in ("off-target", "distractor", "success")
+    r = client.get(f"/episodes/{ep.episode_id}/result", params={"robot": robot})
+    assert r.status_code == 200 and r.json()["steps"] == 2
+    health = client.get("/health").json()
+    assert "late=1" in health["details"]["actions_dropped"]
+    state = {s["robot"]: s for s in client.get("/robots").json()}
+    assert state[robot]["done"] and state[robot]["step"] == 2
