@@ -6,7 +6,10 @@ with the instances of its category in two passes:
 1. proximity: merge when the ground-plane centres are within ``merge_center_m`` (0.26 m);
 2. voxel overlap: otherwise merge when ``|A & B| / min(|A|, |B|) > merge_overlap`` (0.45) on
    ``instance_voxel_m`` (0.05 m) voxels, with at most ``overlap_max_points`` (5,000) sampled voxels each;
-3. else a new instance.
+3. footprint (an addition to the paper, ``merge_footprint``): otherwise merge when the ground-plane boxes
+   overlap by the same ratio. Views of two different faces of one object (the front and the side of a
+   table) share almost no surface voxel, so passes 1-2 alone split big objects into several instances;
+4. else a new instance.
 
 Clouds are kept as sorted sets of packed voxel keys (bounded in size), so merging is a set union and the
 overlap a set intersection. Sub-sampling picks voxels by a hash of their key, the same choice in both
@@ -67,6 +70,17 @@ def overlap(a: np.ndarray, b: np.ndarray, max_points: int) -> float:
         return 0.0
     inter = np.intersect1d(a, b, assume_unique=True)
     return len(inter) / min(len(a), len(b))
+
+
+def footprint_overlap(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray, pad_m: float) -> float:
+    """Ground-plane box overlap ``|A & B| / min(|A|, |B|)`` of two boxes, each padded by ``pad_m``."""
+    a0, a1 = lo_a[:2] - pad_m, hi_a[:2] + pad_m
+    b0, b1 = lo_b[:2] - pad_m, hi_b[:2] + pad_m
+    inter = np.clip(np.minimum(a1, b1) - np.maximum(a0, b0), 0.0, None)
+    ia = float(inter[0] * inter[1])
+    if ia <= 0:
+        return 0.0
+    return ia / min(float(np.prod(a1 - a0)), float(np.prod(b1 - b0)))
 
 
 @dataclass
@@ -193,8 +207,10 @@ class InstanceStore:
     """A set of instances with the two-pass association; used for landmarks and for observations."""
 
     def __init__(self, *, confirmed: bool, voxel_m: float, merge_center_m: float, merge_overlap: float,
-                 overlap_max_points: int, max_points: int, best_views: int, first_id: int = 0):
+                 overlap_max_points: int, max_points: int, best_views: int, first_id: int = 0,
+                 merge_footprint: bool = True):
         self.confirmed = confirmed
+        self.merge_footprint = merge_footprint
         self.voxel_m = voxel_m
         self.merge_center_m = merge_center_m
         self.merge_overlap = merge_overlap
@@ -219,6 +235,7 @@ class InstanceStore:
         if dist[k] < self.merge_center_m:
             return cands[k].id, "proximity"
         best, best_id = self.merge_overlap, None
+        best_fp, best_fp_id = self.merge_overlap, None
         pad = 2 * self.voxel_m  # robust boxes are a little tighter than the clouds
         for ins in cands:
             # Disjoint boxes share no voxel: skip the set intersection.
@@ -227,7 +244,13 @@ class InstanceStore:
             s = overlap(voxels, ins.voxels, self.overlap_max_points)
             if s > best:
                 best, best_id = s, ins.id
-        return (best_id, "overlap") if best_id is not None else None
+            if self.merge_footprint:
+                f = footprint_overlap(lo, hi, ins.lo, ins.hi, self.voxel_m)
+                if f > best_fp:
+                    best_fp, best_fp_id = f, ins.id
+        if best_id is not None:
+            return best_id, "overlap"
+        return (best_fp_id, "footprint") if best_fp_id is not None else None
 
     def _bound(self, voxels: np.ndarray) -> np.ndarray:
         if len(voxels) > self.max_points:
@@ -293,9 +316,11 @@ class InstanceMap:
     """Landmarks (confirmed) plus the observation store (unconfirmed), with promotion between them."""
 
     def __init__(self, *, voxel_m: float = 0.05, merge_center_m: float = 0.26, merge_overlap: float = 0.45,
-                 overlap_max_points: int = 5000, max_points: int = 20000, best_views: int = 5):
+                 overlap_max_points: int = 5000, max_points: int = 20000, best_views: int = 5,
+                 merge_footprint: bool = True):
         kw = dict(voxel_m=voxel_m, merge_center_m=merge_center_m, merge_overlap=merge_overlap,
-                  overlap_max_points=overlap_max_points, max_points=max_points, best_views=best_views)
+                  overlap_max_points=overlap_max_points, max_points=max_points, best_views=best_views,
+                  merge_footprint=merge_footprint)
         self.landmarks = InstanceStore(confirmed=True, **kw)
         # Observation ids live far from landmark ids so the two never collide in summaries.
         self.observations = InstanceStore(confirmed=False, first_id=1_000_000, **kw)

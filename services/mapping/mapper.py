@@ -108,7 +108,8 @@ class Mapper:
         self.values = ValueMap(self.grid)
         self.instances = InstanceMap(voxel_m=p.instance_voxel_m, merge_center_m=p.merge_center_m,
                                      merge_overlap=p.merge_overlap, overlap_max_points=p.overlap_max_points,
-                                     max_points=p.instance_max_points, best_views=p.best_views)
+                                     max_points=p.instance_max_points, best_views=p.best_views,
+                                     merge_footprint=p.merge_footprint)
         self.room_labels = np.full(self.grid.spec.shape, -1, np.int32)  # last labelling, for stable ids
         self.next_room_id = 0
         self.pose = Pose2D(x_m=x_m, y_m=y_m, yaw_rad=0.0)
@@ -200,7 +201,8 @@ class Mapper:
         spec = sub_spec(self.spec, win)
         t0 = time.perf_counter()
         explored = self.obstacles.explored[win.slices]
-        nav = self.obstacles.navigable(win, p.agent_radius_m, (self.pose.x_m, self.pose.y_m))
+        walls = self.walls.walls(win)
+        nav = self.obstacles.navigable(win, p.agent_radius_m, (self.pose.x_m, self.pose.y_m), extra_obstacles=walls)
         t_nav = _ms(t0)
         t0 = time.perf_counter()
         seg, self.next_room_id = segment_rooms(
@@ -210,10 +212,14 @@ class Mapper:
         t_rooms = _ms(t0)
         t0 = time.perf_counter()
         value, conf = self.values.crop(win)
+        obstacle = self.obstacles.obstacle(win)
+        ai, aj = spec.to_cell(self.pose.x_m, self.pose.y_m)
         fronts, flabels = find_frontiers(nav, explored, value, conf, spec, min_cells=p.frontier_min_cells,
-                                         value_radius_m=p.frontier_value_radius_m, room_of=seg.room_at)
+                                         value_radius_m=p.frontier_value_radius_m,
+                                         solid=self.walls.barrier(win) | obstacle, agent_cell=(int(ai), int(aj)),
+                                         room_of=seg.room_at)
         t_front = _ms(t0)
-        d = Derived(win, spec, nav, explored, self.obstacles.obstacle(win), self.walls.walls(win), seg, fronts,
+        d = Derived(win, spec, nav, explored, obstacle, walls, seg, fronts,
                     flabels, np.where(conf > 0, value, 0.0).astype(np.float16),
                     {"navigable_ms": t_nav, "rooms_ms": t_rooms, "frontiers_ms": t_front})
         self._derived = (self.version, d)
@@ -247,6 +253,20 @@ class Mapper:
         if name == "frontiers":
             return d.spec, d.frontier_labels
         raise KeyError(name)
+
+    def png(self, name: str) -> bytes:
+        """A colour-mapped picture of a layer (rooms coloured per room, instances as labelled boxes)."""
+        from services.mapping.render import render_layer
+
+        spec, data = self.layer(name)
+        d = self.derive()
+        boxes, points = None, None
+        if name == "instances":
+            boxes = [(f"{ins.id}:{ins.category}", float(ins.lo[0]), float(ins.lo[1]), float(ins.hi[0]),
+                      float(ins.hi[1])) for ins in self.instances.landmarks.instances.values()]
+        if name == "frontiers":
+            points = [(f"{f.value:.2f}", f.x_m, f.y_m) for f in d.frontiers]
+        return render_layer(name, data, explored=d.explored, walls=d.walls, spec=spec, boxes=boxes, points=points)
 
     # ---- per-step state -------------------------------------------------------------------------
     def map_state(self, episode_id: str, step: int, robot: str,

@@ -95,13 +95,19 @@ class ObstacleMap:
         """Obstacle mask (uint8 0/1) inside ``win``."""
         return (self.hits[win.slices] >= self.min_hits).astype(np.uint8)
 
-    def navigable(self, win: Window, agent_radius_m: float, agent_xy: tuple[float, float] | None = None) -> np.ndarray:
+    def navigable(self, win: Window, agent_radius_m: float, agent_xy: tuple[float, float] | None = None,
+                  extra_obstacles: np.ndarray | None = None) -> np.ndarray:
         """Explored cells farther than the agent radius from every obstacle, inside ``win`` (uint8 0/1).
+
+        ``extra_obstacles`` (uint8, window-sized) adds solid cells found otherwise (walls seen only above
+        the obstacle band, e.g. behind a tall cabinet).
 
         The agent's own footprint is kept navigable: it stands there, so an obstacle point inside it is
         depth noise, and a planner needs a start cell.
         """
         ob = self.obstacle(win)
+        if extra_obstacles is not None:
+            ob = ob | extra_obstacles
         r = cells_of(self.spec, agent_radius_m)
         inflated = cv2.dilate(ob, disk(r)) if r > 0 else ob
         nav = (self.explored[win.slices] > 0) & (inflated == 0)

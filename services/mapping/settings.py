@@ -51,7 +51,7 @@ class MapParams(BaseSettings):
     wall_max_attempts: int = Field(default=6, ge=1, description="RANSAC runs per frame (non-vertical ones count)")
     wall_min_height_m: float = Field(default=0.5, ge=0, description="Planes spanning less height are dropped, m")
     wall_min_length_m: float = Field(default=0.3, ge=0, description="Planes shorter along the floor are dropped, m")
-    wall_min_hits: int = Field(default=2, ge=1, description="Frames that must see a wall cell")
+    wall_min_hits: int = Field(default=1, ge=1, description="Frames that must see a wall cell")
     lintel_min_z_m: float = Field(default=1.9, description="Wall cells seen only above this height are door "
                                                            "tops: they bound rooms but not line of sight, m")
 
@@ -62,6 +62,7 @@ class MapParams(BaseSettings):
     # ---- instances ------------------------------------------------------------------------------
     merge_center_m: float = Field(default=0.26, gt=0, description="Ground-plane centre distance to merge, m")
     merge_overlap: float = Field(default=0.45, ge=0, le=1, description="Voxel overlap |A&B|/min(|A|,|B|) to merge")
+    merge_footprint: bool = Field(default=True, description="Third pass: merge on ground-box overlap too")
     instance_voxel_m: float = Field(default=0.05, gt=0)
     overlap_max_points: int = Field(default=5000, ge=10, description="Points sampled per cloud for the overlap")
     instance_max_points: int = Field(default=20000, ge=100, description="Voxels kept per instance")
