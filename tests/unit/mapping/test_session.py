@@ -1,0 +1,115 @@
+"""Step pairing, episode resets and bad input in one robot's session (no bus)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.mapping import BoxBuilding, make_detections, make_frame
+from services.common.messages import ActiveGoal, DepthEncoding, ParsedGoal, PlannerOptions
+from services.mapping.session import RobotSession
+from services.mapping.settings import MapParams
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture(scope="module")
+def views():
+    b = BoxBuilding.generate(2)
+    poses = b.survey(yaws=6, doors=False)[:4]
+    out = []
+    for k, pose in enumerate(poses):
+        fr, arrs, ids = make_frame(b, pose, k, width_px=160, height_px=120)
+        # Unconfirmed detections: they only become instances when verification is switched off.
+        dets, darrs = make_detections(b, ids, k, caption="the bed", caption_categories={"bed"}, min_pixels=20,
+                                      confirmed=False)
+        out.append((fr, arrs, dets, darrs))
+    return out
+
+
+def _session() -> RobotSession:
+    return RobotSession("r0", MapParams(depth_stride_px=1, wall_stride_px=1, wall_min_inliers=100), pending_steps=4)
+
+
+def _goal(episode: str = "ep", verify: bool = True) -> ActiveGoal:
+    return ActiveGoal(goal_id="g", episode_id=episode, robot="r0",
+                      parsed=ParsedGoal(target="bed", caption="the bed"),
+                      options=PlannerOptions(verify_category=verify))
+
+
+def test_state_only_when_frame_and_detections_are_both_held(views):
+    s = _session()
+    fr, arrs, dets, darrs = views[0]
+    assert s.on_frame(fr, arrs) == []  # geometry only
+    assert s.mapper is not None and s.mapper.obstacles.explored.any()
+    out = s.on_detections(dets, darrs)
+    assert len(out) == 1
+    msg, arrays = out[0]
+    assert msg.step == 0 and msg.episode_id == "ep" and msg.robot == "r0"
+    assert set(arrays) == {"navigable", "rooms", "walls", "explored", "value"}
+    assert all(a.shape == (msg.grid.rows, msg.grid.cols) for a in arrays.values())
+    assert {"obstacle_ms", "walls_ms", "association_ms", "value_map_ms", "frontiers_ms", "total_ms"} <= set(msg.timings_ms)
+    assert msg.explored_m2 > 1.0
+
+
+def test_detections_before_their_frame_wait_for_it(views):
+    s = _session()
+    s.on_frame(*views[0][:2])
+    fr, arrs, dets, darrs = views[1]
+    assert s.on_detections(dets, darrs) == []
+    out = s.on_frame(fr, arrs)
+    assert [m.step for m, _ in out] == [1]
+
+
+def test_duplicates_late_and_unknown_episode_are_dropped(views):
+    s = _session()
+    s.on_frame(*views[0][:2])
+    s.on_frame(*views[1][:2])
+    s.on_frame(*views[1][:2])
+    assert s.drops["duplicate"] == 1
+    s.on_frame(*views[0][:2])
+    assert s.drops["late"] == 1
+    assert len(s.on_detections(*views[1][2:])) == 1
+    assert s.on_detections(*views[1][2:]) == [] and s.drops["duplicate"] == 2
+    other = views[2][2].model_copy(update={"episode_id": "nope"})
+    assert s.on_detections(other, views[2][3]) == [] and s.drops["unknown_episode"] == 1
+
+
+def test_new_episode_resets_and_old_one_is_stale(views):
+    s = _session()
+    s.on_goal(_goal("ep"))
+    s.on_frame(*views[0][:2])
+    s.on_detections(*views[0][2:])
+    fr2 = views[1][0].model_copy(update={"episode_id": "ep2", "step": 0})
+    s.on_frame(fr2, views[1][1])
+    assert s.episode_id == "ep2" and s.goal is None and s.sem_step == -1
+    assert s.on_frame(*views[2][:2]) == [] and s.drops["stale_episode"] == 1
+
+
+def test_bad_input_is_dropped_and_counted(views):
+    s = _session()
+    fr, arrs, dets, darrs = views[0]
+    nan = arrs["depth"].astype(np.float32) / 1000.0
+    nan[3, 3] = np.nan
+    s.on_frame(fr.model_copy(update={"depth_encoding": DepthEncoding.FLOAT32_M}), {"rgb": arrs["rgb"], "depth": nan})
+    assert s.drops["bad_frame"] == 1 and s.geo_step == -1
+    s.on_frame(fr, {"rgb": arrs["rgb"], "depth": arrs["depth"][:-1]})
+    assert s.drops["bad_frame"] == 2
+    s.on_frame(fr, arrs)
+    bad = dict(darrs, similarity=darrs["similarity"][:, :-2])
+    assert s.on_detections(dets, bad) == [] and s.drops["bad_detections"] == 1
+    wrong = fr.model_copy(update={"robot": "r9", "step": 5})
+    assert s.on_frame(wrong, arrs) == [] and s.drops["wrong_robot"] == 1
+
+
+def test_verify_category_off_treats_all_detections_as_confirmed(views):
+    for verify, expect_landmarks in ((True, False), (False, True)):
+        s = _session()
+        s.on_goal(_goal("ep", verify=verify))
+        for fr, arrs, dets, darrs in views:
+            s.on_frame(fr, arrs)
+            out = s.on_detections(dets, darrs)
+        insts = out[0][0].instances
+        assert bool(insts) == expect_landmarks
+        if verify:
+            assert len(s.mapper.instances.observations) > 0  # kept apart, not lost
