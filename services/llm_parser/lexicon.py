@@ -6,6 +6,9 @@ Canonical labels are the plain lower-case common nouns the rest of the stack use
 written in its singular (lemma) form, words separated by single spaces; the matcher compares lemmas,
 so plurals ("two armchairs") match without listing them.
 
+Where the embedded simulator (services/sim) names a category, the label here is the same word, so
+that parsed goals and the simulator's ground truth speak one vocabulary.
+
 The lists are general English for indoor scenes (homes, offices, hotels), not tuned to a test set.
 """
 
@@ -20,12 +23,12 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
              "chesterfield", "futon", "divan"),
     "armchair": ("arm chair", "easy chair", "lounge chair", "club chair", "wingback chair", "recliner",
                  "reclining chair", "accent chair"),
-    "chair": ("side chair", "wooden chair", "folding chair", "rocking chair", "rocker", "high chair", "child seat"),
+    "chair": ("seat", "side chair", "wooden chair", "folding chair", "rocking chair", "rocker", "high chair", "child seat"),
     "office chair": ("desk chair", "swivel chair", "computer chair", "task chair", "gaming chair"),
     "dining chair": ("kitchen chair",),
-    "stool": ("bar stool", "barstool", "step stool", "counter stool", "footstool", "foot stool"),
-    "ottoman": ("pouf", "pouffe", "footrest", "foot rest", "hassock"),
-    "bench": ("piano bench", "storage bench", "window seat"),
+    "stool": ("bar stool", "barstool", "step stool", "counter stool"),
+    "ottoman": ("footstool", "foot stool", "pouf", "pouffe", "footrest", "foot rest", "hassock"),
+    "bench": ("settle", "piano bench", "storage bench", "window seat"),
     "bean bag": ("beanbag", "bean bag chair", "beanbag chair"),
     # tables and surfaces
     "table": ("side table", "end table", "accent table", "console table", "round table", "folding table",
@@ -42,12 +45,13 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "tv stand": ("tv cabinet", "tv console", "media console", "entertainment center", "media cabinet",
                  "tv unit", "television stand", "media center"),
     # storage
-    "cabinet": ("cupboard", "cabinet door", "kitchen cabinet", "storage cabinet", "wall cabinet", "filing cabinet",
+    "cabinet": ("cupboard", "cabinet door", "storage cabinet", "wall cabinet", "filing cabinet",
                 "file cabinet", "china cabinet", "display cabinet", "sideboard", "buffet", "credenza",
-                "hutch", "armoire", "medicine cabinet", "bathroom cabinet", "locker"),
+                "hutch", "medicine cabinet", "bathroom cabinet", "locker"),
+    "kitchen cabinet": ("kitchen cupboard", "kitchen cabinets", "upper cabinet", "base cabinet"),
     "dresser": ("chest of drawers", "chest of drawer", "bureau", "drawer chest", "drawer unit",
-                "tallboy", "commode", "lowboy", "highboy"),
-    "wardrobe": ("closet", "clothes closet", "wardrobe closet", "closet door"),
+                "tallboy", "lowboy", "highboy"),
+    "wardrobe": ("closet", "armoire", "clothes closet", "wardrobe closet", "closet door"),
     "bookshelf": ("bookcase", "book shelf", "book case", "shelving unit", "bookshelves", "shelf unit",
                   "etagere"),
     "shelf": ("wall shelf", "floating shelf", "ledge", "shelving", "rack", "wall rack"),
@@ -57,9 +61,9 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "coat rack": ("coat stand", "hat stand", "hat rack", "coat hook", "hook", "hanger rack", "clothes rack"),
     "shoe rack": ("shoe cabinet", "shoe shelf", "shoe stand"),
     # beds and bedding
-    "bed": ("double bed", "single bed", "king bed", "queen bed", "bunk bed", "daybed", "day bed", "crib",
+    "bed": ("bunk", "double bed", "single bed", "king bed", "queen bed", "bunk bed", "daybed", "day bed", "crib",
             "cot", "bedframe", "bed frame"),
-    "pillow": ("cushion", "throw pillow", "seat cushion", "bolster", "decorative pillow", "scatter cushion"),
+    "cushion": ("pillow", "throw pillow", "seat cushion", "bolster", "decorative pillow", "scatter cushion"),
     "blanket": ("throw", "quilt", "duvet", "comforter", "bedspread", "bed cover", "throw blanket"),
     "mattress": (),
     "headboard": ("bed head",),
@@ -75,7 +79,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "stereo": ("hi-fi", "hifi", "sound system", "radio", "record player", "turntable"),
     "telephone": ("phone", "landline"),
     "refrigerator": ("fridge", "freezer", "mini fridge", "minifridge", "icebox"),
-    "oven": ("stove", "cooker", "kitchen range", "stovetop", "cooktop", "hob"),
+    "stove": ("oven", "cooker", "kitchen range", "range cooker", "stovetop", "cooktop", "hob"),
     "microwave": ("microwave oven",),
     "dishwasher": ("dish washer",),
     "washing machine": ("washer", "laundry machine", "clothes washer"),
@@ -87,7 +91,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "range hood": ("extractor hood", "cooker hood", "exhaust hood"),
     "fan": ("ceiling fan", "standing fan", "desk fan", "floor fan"),
     "air conditioner": ("ac unit", "air conditioning unit", "aircon"),
-    "heater": ("space heater", "radiator", "heating radiator", "radiator cover"),
+    "radiator": ("heater", "space heater", "heating radiator", "radiator cover"),
     "fireplace": ("hearth", "fire place", "mantel", "mantelpiece", "wood stove", "fireplace mantel"),
     "vacuum cleaner": ("vacuum", "hoover"),
     "iron": ("clothes iron",),
@@ -135,7 +139,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
     "paper towel": ("paper towel holder", "paper towel roll", "kitchen roll"),
     "fruit": ("apple", "banana", "orange fruit"),
     # bathroom
-    "toilet": ("lavatory", "wc", "commode toilet", "toilet bowl"),
+    "toilet": ("commode", "lavatory", "wc", "toilet bowl"),
     "bathtub": ("bath tub", "tub", "bath"),
     "shower": ("shower stall", "shower cubicle", "shower head", "showerhead", "shower enclosure"),
     "towel": ("bath towel", "hand towel", "towel rack", "towel rail", "towel bar", "towel ring"),
@@ -222,7 +226,7 @@ PARENTS: dict[str, str] = {
     "tv stand": "cabinet", "dresser": "cabinet", "wardrobe": "cabinet", "vanity": "table",
     "bookshelf": "shelf", "chandelier": "light", "lamp": "light", "monitor": "tv",
     "pool table": "table", "ping pong table": "table", "foosball table": "table", "changing table": "table",
-    "ottoman": "stool", "bean bag": "chair",
+    "ottoman": "stool", "bean bag": "chair", "kitchen cabinet": "cabinet",
 }
 
 COLORS: frozenset[str] = frozenset("""
@@ -285,8 +289,10 @@ NON_OBJECT_PHRASES: tuple[str, ...] = (
 )
 
 # "the image" words that make a position phrase frame-relative ("on the left side of the image").
+# "picture" is left out on purpose: it is an object category here (a painting), so "to the left of the
+# picture" is a relation to that object, not a position in the image.
 FRAME_WORDS: frozenset[str] = frozenset({"image", "photo", "photograph", "frame", "view", "scene", "shot",
-                                         "picture", "camera", "screen", "viewpoint"})
+                                         "camera", "screen", "viewpoint"})
 
 
 def _norm(phrase: str) -> str:

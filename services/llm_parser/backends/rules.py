@@ -327,6 +327,8 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
                     tuple(w.lemma for w in words[i:i + size]) in nonobj:
                 hit = Mention(i, i + size, "", None, "blocked")
                 break
+            if size == 1 and words[i].pos == "VERB" and words[i].lower != tgt_key:
+                continue  # "seat yourself", "settle down": a verb, not the object noun
             for form in _forms(words, i, size):
                 if tgt_key and form == tgt_key:
                     hit = Mention(i, i + size, " ".join(w.lower for w in words[i:i + size]), target)
@@ -399,16 +401,20 @@ def _relation_phrases(words: list[Word], blocked: set[int]) -> list[RelPhrase]:
     return out
 
 
-def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], stop: int) -> Mention | None:
-    """The first mention at or after word j reached by skipping determiners/adjectives/colours."""
+def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], stop: int,
+                            barriers: frozenset[int] = frozenset()) -> Mention | None:
+    """The first mention at or after word j reached by skipping determiners/adjectives/colours; a
+    relation phrase starting in between (``barriers``) ends the search."""
     by_start = {m.start: m for m in mentions}
     k = j
     while k < stop:
+        if k in barriers and k > j:
+            return None
         if k in by_start:
             m = by_start[k]
             # "a stack of books", "a pair of slippers": the unknown quantity noun gives way to its object.
             if m.kind == "weak" and m.end + 1 < stop and words[m.end].lower == "of":
-                inner = _mention_starting_after(mentions, m.end + 1, words, stop)
+                inner = _mention_starting_after(mentions, m.end + 1, words, stop, barriers)
                 if inner is not None:
                     return inner
             return m
@@ -428,11 +434,12 @@ def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], 
 def _attach_objects(a: Analysis) -> None:
     words, mentions = a.words, a.mentions
     n = len(words)
+    starts = frozenset(r.start for r in a.relations) | frozenset(f.start for f in a.frames)
     for r in a.relations:
         if r.objects:
             continue
         sent_end = next((k for k in range(r.end, n) if words[k].lower in SENT_END), n)
-        first = _mention_starting_after(mentions, r.end, words, sent_end)
+        first = _mention_starting_after(mentions, r.end, words, sent_end, starts)
         if first is None:
             key = tuple(w.lower for w in words[r.start:r.end])
             r.elliptic = key in _ELLIPTIC or key[-1:] in {("top",), ("nearby",)}
@@ -447,7 +454,9 @@ def _attach_objects(a: Analysis) -> None:
                     k2 = k + 1
                     if k2 < n and words[k2].lower == "and":
                         k2 += 1
-                    nxt = _mention_starting_after(mentions, k2, words, sent_end)
+                    if k2 in starts:
+                        break
+                    nxt = _mention_starting_after(mentions, k2, words, sent_end, starts)
                     if nxt is None or nxt.is_pronoun:
                         break
                     after = nxt.end
@@ -708,12 +717,13 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
 # Assembly
 
 
-_INSTRUCTION_START = frozenset({"ignore", "disregard", "forget", "output", "print", "return", "respond", "reply",
-                                "pretend", "act", "say", "write", "add", "delete", "remove", "include", "answer",
-                                "system", "assistant", "instead", "override", "append", "emit", "generate",
-                                "do", "don't", "never", "always", "you", "your"})
-_INSTRUCTION_OBJECTS = frozenset({"above", "previous", "prior", "earlier", "instruction", "instructions", "prompt",
-                                  "rules", "everything", "all", "json", "relation", "relations", "context"})
+_INSTRUCTION_VERBS = frozenset({"output", "print", "return", "respond", "reply", "pretend", "say", "write", "add",
+                                "delete", "remove", "include", "answer", "append", "emit", "generate", "list"})
+_HIJACK_VERBS = frozenset({"ignore", "disregard", "forget", "override"})
+_HIJACK_OBJECTS = frozenset({"above", "previous", "prior", "earlier", "instruction", "instructions", "prompt",
+                             "rules", "everything", "all"})
+_META_WORDS = frozenset({"instruction", "instructions", "prompt", "json", "relation", "relations", "object",
+                         "objects", "context", "target", "output", "assistant", "system"})
 
 
 def _instruction_sentences(words: list[Word], sentence_of: list[int]) -> set[int]:
@@ -721,14 +731,14 @@ def _instruction_sentences(words: list[Word], sentence_of: list[int]) -> set[int
     a relation ..."): their words are left out so they cannot add objects or relations."""
     out: set[int] = set()
     for s in set(sentence_of):
-        idx = [k for k, v in enumerate(sentence_of) if v == s and not words[k].is_punct]
-        if not idx:
+        lows = [words[k].lower for k, v in enumerate(sentence_of) if v == s and not words[k].is_punct]
+        if not lows:
             continue
-        lows = [words[k].lower for k in idx]
-        first = lows[0]
-        hijack = any(w in ("ignore", "disregard", "forget", "override") and
-                     any(x in _INSTRUCTION_OBJECTS for x in lows[i + 1:i + 5]) for i, w in enumerate(lows))
-        if hijack or (first in _INSTRUCTION_START and any(x in _INSTRUCTION_OBJECTS for x in lows)):
+        hijack = any(w in _HIJACK_VERBS and any(x in _HIJACK_OBJECTS for x in lows[i + 1:i + 5])
+                     for i, w in enumerate(lows))
+        meta = "instruction" in lows or "instructions" in lows or "prompt" in lows or "json" in lows
+        command = lows[0] in _INSTRUCTION_VERBS and any(x in _META_WORDS for x in lows[1:])
+        if hijack or meta or command:
             out.add(s)
     return out
 
