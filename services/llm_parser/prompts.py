@@ -104,10 +104,8 @@ def fill(template: str, **values: str) -> str:
     needed = placeholders(template)
     if needed != set(values):
         raise KeyError(f"placeholders {sorted(needed)} but values for {sorted(values)}")
-    out = template
-    for name, value in values.items():
-        out = out.replace("{" + name + "}", value)
-    return out
+    # One pass, so a value that itself contains "{TEXT}" (a caption can) is never substituted again.
+    return _PLACEHOLDER.sub(lambda m: values[m.group(1)], template)
 
 
 def as_json(value: Any) -> str:

@@ -28,6 +28,7 @@ from services.llm_parser import prompts as P
 from services.llm_parser.backends.rules import RulesParser, analyse
 from services.llm_parser.goal_text import GoalText
 from services.llm_parser.nlp import noun_chunks
+from services.llm_parser.relation_set import RelationSet
 from services.llm_parser.questions import question_is_valid, template_questions
 from services.llm_parser.settings import Settings
 
@@ -393,7 +394,7 @@ class LLMParser:
                          warnings: list[str]) -> list[Relation]:
         items = self._obj(j, "relations", list)
         out: list[Relation] = []
-        seen: set[tuple[str, str, str]] = set()
+        seen = RelationSet()
 
         def resolve(name: Any) -> str | None:
             if not isinstance(name, str):
@@ -417,15 +418,9 @@ class LLMParser:
                 warnings.append(f"llm relations: dropped ({str(it.get('ref'))[:30]}, {str(it.get('tgt'))[:30]}) "
                                 "naming an object not in the allowed list")
                 continue
-            if ref == tgt:
-                continue
-            opposite = {"left": "right", "right": "left", "front": "behind", "behind": "front",
-                        "above": "below", "below": "above"}.get(rtype)
-            if (ref, tgt, opposite) in seen or (tgt, ref, rtype) in seen and rtype != "near":
+            verdict = seen.add(ref, tgt, rtype)
+            if verdict == "contradiction":
                 warnings.append(f"llm relations: dropped contradictory ({ref}, {tgt}, {rtype})")
-                continue
-            if (ref, tgt, rtype) in seen:
-                continue
-            seen.add((ref, tgt, rtype))
-            out.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
+            elif verdict == "added":
+                out.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
         return out[:32]

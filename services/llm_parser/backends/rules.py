@@ -25,6 +25,7 @@ from services.llm_parser import lexicon as lx
 from services.llm_parser.goal_text import GoalText
 from services.llm_parser.nlp import Word, words_of
 from services.llm_parser.questions import template_questions
+from services.llm_parser.relation_set import RelationSet
 
 NAME = "rules"
 
@@ -419,7 +420,8 @@ def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], 
                     return inner
             return m
         w = words[k]
-        if w.pos in ("NOUN", "PROPN") and k + 1 in by_start:  # noun modifier: "pantry door", "wall lamps"
+        # Noun modifiers of the object: "pantry door", "wall lamps", "living room window".
+        if w.pos in ("NOUN", "PROPN") and k + 1 < stop and (k + 1 in by_start or words[k + 1].pos == "NOUN"):
             k += 1
             continue
         if (w.lower in DETERMINERS or w.pos in ("ADJ", "NUM", "DET") or lx.is_color_word(w.lower)
@@ -927,19 +929,15 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
             warnings.append(f"kept '{m.raw}' (not in the lexicon) because a relation names it")
 
     relations: list[Relation] = []
-    seen: set[tuple[str, str, str]] = set()
+    seen = RelationSet()
     for ref, tgt, rtype in triples:
-        if (ref, tgt, rtype) in seen or ref not in context or tgt not in context:
+        if ref not in context or tgt not in context:
             continue
-        opposite = {"left": "right", "right": "left", "front": "behind", "behind": "front", "above": "below",
-                    "below": "above"}.get(rtype)
-        if (ref, tgt, opposite) in seen or (tgt, ref, rtype) in seen and rtype != "near":
+        verdict = seen.add(ref, tgt, rtype)
+        if verdict == "contradiction":
             warnings.append(f"dropped contradictory relation ({ref}, {tgt}, {rtype})")
-            continue
-        if rtype == "near" and (tgt, ref, "near") in seen:
-            continue
-        seen.add((ref, tgt, rtype))
-        relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
+        elif verdict == "added":
+            relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
     return context, relations[:32]
 
 

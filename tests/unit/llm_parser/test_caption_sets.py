@@ -1,0 +1,82 @@
+"""The hand-written caption sets (tests/data/parser) scored with the rules backend, and the
+simulator's captions parsed back to their ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from services.llm_parser.backends.rules import RulesParser
+from services.llm_parser.evaluation import load_rows, score
+from services.llm_parser.goal_text import GoalText
+
+DATA = Path(__file__).resolve().parents[2] / "data" / "parser"
+P = RulesParser()
+
+
+def _goal(row: dict) -> GoalText:
+    return GoalText.build(text=row.get("text"), target=row["target"], intrinsic_text=row.get("intrinsic_text"),
+                          extrinsic_text=row.get("extrinsic_text"))
+
+
+def test_dev_set_is_large_and_varied() -> None:
+    rows = load_rows(DATA / "captions.jsonl")
+    assert len(rows) >= 80
+    assert sum("intrinsic_text" in r for r in rows) >= 10  # InstanceNav style
+    assert sum(len(r["relations"]) for r in rows) >= 150
+    assert len({r["id"] for r in rows}) == len(rows)
+
+
+@pytest.mark.parametrize("name, floors", [
+    # Floors reached (dev: 1.0 / 1.0 / 1.0; hold-out: 0.98 / 1.0 / 1.0), with a little slack.
+    ("captions.jsonl", {"relation_f1": 0.97, "context_f1": 0.97, "color_accuracy": 0.97}),
+    ("holdout.jsonl", {"relation_f1": 0.93, "context_f1": 0.95, "color_accuracy": 0.95}),
+])
+def test_scores_reach_floor(name: str, floors: dict[str, float]) -> None:
+    rows = load_rows(DATA / name)
+    s = score((r, P.parse(_goal(r))) for r in rows)
+    summary = s.summary()
+    for key, floor in floors.items():
+        assert summary[key] >= floor, (key, summary, s.errors[:10])
+
+
+def test_scorer_counts_errors() -> None:
+    row = {"target": "lamp", "text": "a red lamp on the desk", "color": "blue", "shape": None,
+           "context": ["desk", "bed"], "relations": [["desk", "lamp", "above"], ["bed", "lamp", "near"]]}
+    s = score([(row, P.parse(_goal(row)))])
+    assert (s.rel_tp, s.rel_fp, s.rel_fn) == (1, 0, 1)
+    assert (s.ctx_tp, s.ctx_fp, s.ctx_fn) == (1, 0, 1)
+    assert s.color_accuracy == 0.0 and s.shape_accuracy == 1.0
+
+
+@pytest.mark.timeout(120)
+def test_sim_captions_parse_back_to_ground_truth() -> None:
+    sim = pytest.importorskip("services.sim.episodes", reason="the simulator's episode generator is not present")
+    tp = fp = fn = 0
+    misses = []
+    for split in sim.SPLITS:
+        for ep in sim.generate(split, 12, seed=11).episodes:
+            if ep.intrinsic_text or ep.extrinsic_text:
+                goal = GoalText.build(target=ep.target_name, intrinsic_text=ep.intrinsic_text or None,
+                                      extrinsic_text=ep.extrinsic_text or None)
+            else:
+                goal = GoalText.build(text=ep.instruction, target=ep.target_name)
+            got = P.parse(goal)
+
+            def cat(x: str) -> str:
+                return ep.target_category if x == ep.target_name else x
+
+            def key(ref: str, tgt: str, rtype: str) -> tuple[str, str, str]:
+                return (*sorted((ref, tgt)), "near") if rtype == "near" else (ref, tgt, rtype)
+
+            g = {key(cat(r.ref), cat(r.tgt), r.rtype.value) for r in got.relations}
+            t = {key(r.ref, r.tgt, r.rtype.value) for r in ep.truth.relations}
+            tp, fp, fn = tp + len(g & t), fp + len(g - t), fn + len(t - g)
+            if g != t:
+                misses.append((ep.instruction, sorted(t - g), sorted(g - t)))
+            if ep.truth.stated_color:
+                assert got.intrinsic.color == ep.truth.stated_color, ep.instruction
+    f1 = 2 * tp / (2 * tp + fp + fn)
+    assert tp > 50
+    assert f1 >= 0.95, (f1, misses[:5])
