@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 
@@ -47,11 +48,12 @@ def run(args: argparse.Namespace) -> int:
     x, y = scene.grid.to_world(ii[len(ii) // 2], jj[len(jj) // 2])
     pose = AgentPose(float(x), float(y), 0.0)
     plan = ["forward", "forward", "turn_left", "forward", "forward", "forward", "turn_right", "forward"]
-    times = []
+    times, cpu = [], []
     for k in range(args.frames):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         renderer.render(pose.x_m, pose.y_m, pose.yaw_rad)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         res = step(pose, plan[k % len(plan)], scene.is_navigable)
         pose = res.pose if not res.collided else step(res.pose, "turn_left", scene.is_navigable).pose
     total = sum(times)
@@ -60,7 +62,11 @@ def run(args: argparse.Namespace) -> int:
     es = generate("coin-seen", args.episodes, seed=10_000 + args.seed)
     gen_s = time.perf_counter() - t
     out = {"frames_per_s": round(args.frames / total, 2), "frame_ms_median": round(fr["median"], 2),
-           "frame_ms_p95": round(fr["p95"], 2), "width": args.width, "height": args.height,
+           "frame_ms_p95": round(fr["p95"], 2),
+           # CPU seconds of this process per frame (all threads): what the frame costs on an idle machine
+           # with as many cores as the ray caster uses; wall-clock figures above include other load.
+           "frame_cpu_ms_median": round(summarize([c * 1000 for c in cpu])["median"], 2),
+           "load_avg_1m": round(os.getloadavg()[0], 2), "width": args.width, "height": args.height,
            "triangles": len(scene.mesh.triangles), "scene_build_s": round(build_s, 3),
            "episode_gen_s": round(gen_s / len(es.episodes), 4), "episodes": len(es.episodes),
            "episodes_total_s": round(gen_s, 3)}
