@@ -25,7 +25,7 @@ Name = Annotated[str, Field(min_length=1, max_length=128)]
 class Message(BaseModel):
     """Base of every schema: strict about unknown fields, no NaN/inf anywhere."""
 
-    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="constants", allow_inf_nan=False)
 
     # Arrays that travel with the header: name -> (allowed dtypes, rank). Empty: none.
     ARRAYS: ClassVar[dict[str, tuple[tuple[str, ...], int]]] = {}

@@ -137,3 +137,10 @@ def test_unknown_relation_object_rejected():
 def test_verdict_bins():
     assert [m.verdict_of_score(s).value for s in (0, 4, 5, 10, 11, 15)] == \
         ["no", "no", "unknown", "unknown", "yes", "yes"]
+
+
+def test_infinite_distance_round_trips_where_allowed():
+    r = m.EpisodeResult(episode_id="e", robot="r0", success=False, spl=0.0, outcome="time-out", steps=5,
+                        path_length_m=1.0, geodesic_start_m=3.0, final_distance_m=float("inf"),
+                        success_radius_m=0.25, max_steps=500)
+    assert decode(encode(r), m.EpisodeResult)[0].final_distance_m == float("inf")
