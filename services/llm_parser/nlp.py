@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 _lock = threading.Lock()
@@ -59,6 +60,21 @@ class Word:
 
 def words_of(text: str) -> list[Word]:
     """Tokenise, tag and lemmatise ``text`` into :class:`Word`s (hyphen compounds merged)."""
+    return list(_words_cached(text))
+
+
+@lru_cache(maxsize=512)
+def _words_cached(text: str) -> tuple[Word, ...]:
+    # The same text is often analysed twice in one parse (target inference, intrinsic == extrinsic).
+    return tuple(_words(text))
+
+
+def clear_cache() -> None:
+    """Forget cached analyses (benchmarks measure cold parses)."""
+    _words_cached.cache_clear()
+
+
+def _words(text: str) -> list[Word]:
     doc = fast_pipeline()(text)
     out: list[Word] = []
     toks = list(doc)

@@ -490,11 +490,14 @@ class _Resolver:
         self.rel_spans = {(r.start, r.end) for r in a.relations}
         self.rel_end_at = {r.end: r for r in a.relations}
         self.rel_of_object = {id(o): r for r in a.relations for o in r.objects}
+        self._bounds: dict[int, tuple[int, int]] = {}
 
     def sentence_bounds(self, p: int) -> tuple[int, int]:
-        s = self.a.sentence_of[p] if p < len(self.words) else self.a.sentence_of[-1]
-        idx = [k for k, v in enumerate(self.a.sentence_of) if v == s]
-        return idx[0], idx[-1] + 1
+        s = self.a.sentence_of[min(p, len(self.words) - 1)]
+        if s not in self._bounds:
+            idx = [k for k, v in enumerate(self.a.sentence_of) if v == s]
+            self._bounds[s] = (idx[0], idx[-1] + 1)
+        return self._bounds[s]
 
     def head_of_sentence(self, lo: int, hi: int) -> Mention | None:
         for m in self.a.mentions:
@@ -782,7 +785,8 @@ class RulesParser:
         intr = ext if (ext is not None and goal.intrinsic == goal.extrinsic) else (
             analyse(goal.intrinsic, target) if goal.intrinsic else None)
         if target is None:
-            target = infer_target(ext or intr)
+            # The intrinsic part is about the target itself, so it names it first when given apart.
+            target = infer_target(intr or ext)
             if target is None:
                 raise ValueError("target: not given and no object category found in the text")
             warnings.append(f"target not given; inferred '{target}' from the text")
