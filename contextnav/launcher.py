@@ -49,6 +49,8 @@ class Stack:
     run_dir: str
     zenoh_endpoint: str
     procs: list[Proc] = field(default_factory=list)
+    launcher_pid: int = 0
+    ready: bool = False
 
     def save(self) -> None:
         path = Path(self.run_dir) / "stack.json"
@@ -61,8 +63,12 @@ class Stack:
         path = Path(run_dir) / "stack.json"
         if not path.exists():
             return None
-        data = json.loads(path.read_text())
-        return cls(data["run_dir"], data["zenoh_endpoint"], [Proc(**p) for p in data["procs"]])
+        try:
+            data = json.loads(path.read_text())
+            return cls(data["run_dir"], data["zenoh_endpoint"], [Proc(**p) for p in data["procs"]],
+                       int(data.get("launcher_pid", 0)), bool(data.get("ready", False)))
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise LaunchError(f"{path} is unreadable ({exc}); remove it after checking no stack runs") from None
 
     def urls(self) -> dict[str, str]:
         return {p.name: f"http://{LOOPBACK}:{p.port}" for p in self.procs if p.name != "router"}
@@ -115,8 +121,9 @@ class Launcher:
         self.extra_env = extra_env or {}
         self.health_timeout_s = health_timeout_s
         self.max_restarts = max_restarts
-        self.stack = Stack(str(self.run_dir), f"tcp/{LOOPBACK}:{zenoh_port}")
+        self.stack = Stack(str(self.run_dir), f"tcp/{LOOPBACK}:{zenoh_port}", launcher_pid=os.getpid())
         self._popen: dict[str, subprocess.Popen] = {}
+        self._given_up: set[str] = set()
 
     # ---- environment ----------------------------------------------------------------------------
     def env_for(self, name: str) -> dict[str, str]:
@@ -198,6 +205,8 @@ class Launcher:
         except BaseException:
             self.down()
             raise
+        self.stack.ready = True
+        self.stack.save()
         return self.stack
 
     # ---- watch ----------------------------------------------------------------------------------
@@ -214,7 +223,7 @@ class Launcher:
             while not stopping["flag"] and (t_end is None or time.monotonic() < t_end):
                 for proc in list(self.stack.procs):
                     popen = self._popen.get(proc.name)
-                    if popen is None or popen.poll() is None:
+                    if popen is None or popen.poll() is None or proc.name in self._given_up:
                         continue
                     self.restart(proc, f"exited with code {popen.returncode}")
                 time.sleep(0.2)
@@ -225,6 +234,8 @@ class Launcher:
     def restart(self, proc: Proc, why: str) -> None:
         if proc.restarts >= self.max_restarts:
             log.error("%s %s; gave up after %d restarts", proc.name, why, proc.restarts)
+            print(f"  {proc.name} {why}; gave up after {proc.restarts} restarts", flush=True)
+            self._given_up.add(proc.name)
             return
         delay = min(8.0, 0.5 * 2 ** proc.restarts)
         log.warning("%s %s; restarting in %.1f s (attempt %d/%d)", proc.name, why, delay, proc.restarts + 1,
@@ -263,8 +274,21 @@ def _signal_group(pid: int, sig: int) -> None:
 
 
 def stop_stack(stack: Stack, grace_s: float = 5.0) -> list[str]:
-    """Stop every process of ``stack`` in reverse start order; returns the names that needed SIGKILL."""
+    """Stop every process of ``stack`` in reverse start order; returns the names that needed SIGKILL.
+
+    A detached stack has a supervising launcher process: it is told to stop first (so it does not
+    restart what we stop), then whatever is left is stopped here.
+    """
     killed = []
+    sup = stack.launcher_pid
+    if sup and sup != os.getpid() and _alive(sup):
+        try:
+            os.kill(sup, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        deadline = time.monotonic() + grace_s * (len(stack.procs) + 1)
+        while _alive(sup) and time.monotonic() < deadline:
+            time.sleep(0.05)
     for proc in reversed(stack.procs):
         if not _alive(proc.pid):
             continue

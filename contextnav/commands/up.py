@@ -20,11 +20,67 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=run_down)
 
 
+def _detach(args: argparse.Namespace) -> int:
+    """Run the attached launcher (which supervises and restarts services) in the background and
+    return once its stack is ready."""
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from contextnav.cli import CliError
+    from contextnav.launcher import LaunchError, Stack, _alive
+
+    run_dir = Path(args.run_dir)
+    existing = Stack.load(run_dir)
+    if existing and (_alive(existing.launcher_pid) or any(_alive(p.pid) for p in existing.procs)):
+        raise CliError(f"a stack is already running from {run_dir.resolve()} (contextnav down first)")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "contextnav.cli", "up", "--run-dir", str(run_dir), "--port-offset",
+           str(args.port_offset), "--timeout", str(args.timeout)]
+    if args.zenoh_port:
+        cmd += ["--zenoh-port", str(args.zenoh_port)]
+    if args.only:
+        cmd += ["--only", *args.only]
+    log_path = run_dir / "launcher.log"
+    with open(log_path, "ab") as log:
+        sup = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                               start_new_session=True, env=dict(os.environ))
+    deadline = time.monotonic() + args.timeout * 6
+    while time.monotonic() < deadline:
+        if sup.poll() is not None:
+            tail = [line for line in log_path.read_text(errors="replace").splitlines() if "error" in line.lower()]
+            raise CliError(tail[-1].split("error: ", 1)[-1] if tail else f"launcher exited ({sup.returncode}); "
+                           f"see {log_path}")
+        try:
+            stack = Stack.load(run_dir)
+        except LaunchError:
+            stack = None
+        if stack is not None and stack.ready and stack.launcher_pid == sup.pid:
+            print(f"stack ready (supervised by pid {sup.pid}, log {log_path}):")
+            for name, url in stack.urls().items():
+                print(f"  {name:<11} {url}")
+            print(f"detached; stop with: contextnav down --run-dir {args.run_dir}")
+            return 0
+        time.sleep(0.2)
+    sup.terminate()
+    raise CliError(f"stack not ready in time; see {log_path}")
+
+
 def run_up(args: argparse.Namespace) -> int:
     from contextnav.cli import CliError
     from contextnav.launcher import START_ORDER, LaunchError, Launcher
     from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
+    if args.detach:
+        return _detach(args)
+    import signal
+
+    def _terminate(*_: object) -> None:
+        raise KeyboardInterrupt  # unwinds a start in progress through Launcher.up's clean-up
+
+    signal.signal(signal.SIGTERM, _terminate)
     ports = {k: v + args.port_offset for k, v in DEFAULT_PORTS.items()}
     zport = args.zenoh_port or DEFAULT_ZENOH_PORT + args.port_offset
     try:
@@ -37,12 +93,11 @@ def run_up(args: argparse.Namespace) -> int:
     print("stack ready:")
     for name, url in stack.urls().items():
         print(f"  {name:<11} {url}")
-    if args.detach:
-        print(f"detached; stop with: contextnav down --run-dir {args.run_dir}")
-        return 0
-    print("Ctrl-C stops the stack")
+    print("Ctrl-C stops the stack", flush=True)
     try:
         launcher.watch()
+    except KeyboardInterrupt:
+        pass
     finally:
         print("stopping...", flush=True)
         launcher.down()

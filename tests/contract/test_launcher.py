@@ -96,6 +96,25 @@ def test_up_detach_health_and_down(tmp_path):
         assert len(sockets) >= len(START_ORDER) + 1
         wide = [s for s in sockets if s[1] not in ("127.0.0.1", "::1")]
         assert not wide, f"sockets bound beyond loopback: {wide}"
+        # kill -9 a service: the supervising launcher restarts it and it becomes healthy again.
+        mapping = next(p for p in stack["procs"] if p["name"] == "mapping")
+        os.kill(mapping["pid"], 9)
+        deadline = time.monotonic() + 60
+        new_pid = None
+        while time.monotonic() < deadline:
+            now = json.loads((run_dir / "stack.json").read_text())
+            cur = next(p for p in now["procs"] if p["name"] == "mapping")
+            if cur["pid"] != mapping["pid"] and cur["restarts"] == 1:
+                try:
+                    if httpx.get(f"http://127.0.0.1:{mapping['port']}/health", timeout=2).status_code == 200:
+                        new_pid = cur["pid"]
+                        break
+                except httpx.HTTPError:
+                    pass
+            time.sleep(0.3)
+        assert new_pid is not None, "mapping was not restarted after kill -9"
+        assert "restarting" in (run_dir / "launcher.log").read_text()
+        stack = json.loads((run_dir / "stack.json").read_text())
         # A second `up` on the same run dir is refused with one line.
         again = _cli("up", "--detach", "--run-dir", str(run_dir), "--port-offset", str(off), timeout=60)
         assert again.returncode == 2 and "already" in again.stderr and "Traceback" not in again.stderr
@@ -103,7 +122,7 @@ def test_up_detach_health_and_down(tmp_path):
         down = _cli("down", "--run-dir", str(run_dir), timeout=60)
     assert down.returncode == 0, down.stderr
     deadline = time.monotonic() + 5
-    pids = [p["pid"] for p in stack["procs"]] if stack else []
+    pids = ([p["pid"] for p in stack["procs"]] + [stack["launcher_pid"]]) if stack else []
     while any(_alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not [p for p in pids if _alive(p)], "processes left behind after down"
