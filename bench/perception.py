@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -98,7 +98,6 @@ def _frames(args: argparse.Namespace, n: int) -> tuple[list, str]:
 
 def run(args: argparse.Namespace) -> int:
     from contextnav.errors import CliError
-
     from services.common.codec import encode
     from services.common.messages import AttributeType
     from services.perception.backends.base import FrameInput

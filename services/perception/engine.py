@@ -16,9 +16,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.common.messages import (ActiveGoal, Detection, Detections, Frame, SimTruth, TruthObject, VQAKind,
-                                      VQAReply, VQARequest, verdict_of_score)
-from services.perception.backends.base import BackendError, Candidate, FrameInput, Perception, PerceptionBackend
+from services.common.messages import (
+    ActiveGoal,
+    Detection,
+    Detections,
+    Frame,
+    SimTruth,
+    TruthObject,
+    VQAKind,
+    VQAReply,
+    VQARequest,
+    verdict_of_score,
+)
+from services.perception.backends.base import (
+    BackendError,
+    Candidate,
+    FrameInput,
+    Perception,
+    PerceptionBackend,
+)
 from services.perception.frame_ring import FrameRing, RingEntry
 from services.perception.goals import GoalSpec
 from services.perception.masks import bbox_of_mask, box_iou, clip_box, pack_masks
@@ -266,4 +282,4 @@ class PerceptionEngine:
             return {r: dict(st.counts, ring=len(st.ring)) for r, st in self._robots.items()}
 
 
-__all__ = ["PerceptionEngine", "Outgoing", "VQAError", "to_detections", "similarity_to_wire", "bbox_of_mask"]
+__all__ = ["Outgoing", "PerceptionEngine", "VQAError", "bbox_of_mask", "similarity_to_wire", "to_detections"]

@@ -71,8 +71,7 @@ def load_state_dict_file(path: str | Path) -> dict[str, Any]:
     out = {}
     for k, v in sd.items():
         for prefix in ("module.", "model."):
-            if k.startswith(prefix):
-                k = k[len(prefix):]
+            k = k.removeprefix(prefix)
         out[k] = v
     return out
 
@@ -93,7 +92,7 @@ class GoalClip:
 
     @classmethod
     def load(cls, config_dir: str, weights: str | None, max_tokens: int = 248, device: str = "cpu",
-             cos_range: tuple[float, float] = (0.0, 0.4)) -> "GoalClip":
+             cos_range: tuple[float, float] = (0.0, 0.4)) -> GoalClip:
         """CLIP architecture + tokenizer from ``config_dir``; GOAL weights from the state-dict file ``weights``.
 
         A checkpoint with 248 positions is loaded after stretching; one with 77 (plain CLIP) before.

@@ -23,7 +23,7 @@ class GoalSpec:
     caption: str
 
     @classmethod
-    def from_active(cls, goal: ActiveGoal) -> "GoalSpec":
+    def from_active(cls, goal: ActiveGoal) -> GoalSpec:
         parsed = goal.parsed
         caption = parsed.target if goal.options.mode == "vlfm" else parsed.caption
         prompts = tuple(dict.fromkeys(p.strip() for p in parsed.prompts if p.strip()))

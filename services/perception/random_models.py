@@ -12,12 +12,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 Size = Literal["tiny", "full"]
-_WORDS = ("a an the of in on at to with and or is it this that next above below left right front behind near "
-          "outlined object region category instance only pixels inside outline ignore rest picture answer json "
-          "prob score number between probability reply question claim true yes no unknown white black gray red "
-          "blue green yellow orange brown pink purple beige bed sofa chair table dresser mirror lamp plant tv "
-          "nightstand cabinet shelf toilet sink desk rug picture door window couch stool bench vase clock "
-          "refrigerator coffee dining kitchen room wall floor").split()
+_WORDS = ["a", "an", "the", "of", "in", "on", "at", "to", "with", "and", "or", "is", "it", "this", "that", "next", "above", "below", "left", "right", "front", "behind", "near", "outlined", "object", "region", "category", "instance", "only", "pixels", "inside", "outline", "ignore", "rest", "picture", "answer", "json", "prob", "score", "number", "between", "probability", "reply", "question", "claim", "true", "yes", "no", "unknown", "white", "black", "gray", "red", "blue", "green", "yellow", "orange", "brown", "pink", "purple", "beige", "bed", "sofa", "chair", "table", "dresser", "mirror", "lamp", "plant", "tv", "nightstand", "cabinet", "shelf", "toilet", "sink", "desk", "rug", "picture", "door", "window", "couch", "stool", "bench", "vase", "clock", "refrigerator", "coffee", "dining", "kitchen", "room", "wall", "floor"]
 
 
 def word_tokenizer(vocab_size: int, specials: dict[str, int], template: tuple[str, str] | None,
@@ -83,8 +78,12 @@ BERT_SPECIALS = {"[PAD]": 0, "[UNK]": 100, "[CLS]": 101, "[SEP]": 102, "[MASK]":
 
 
 def grounding_dino(size: Size = "tiny", device: str = "cpu", **kw: float) -> Any:
-    from transformers import (GroundingDinoConfig, GroundingDinoForObjectDetection, GroundingDinoImageProcessor,
-                              GroundingDinoProcessor)
+    from transformers import (
+        GroundingDinoConfig,
+        GroundingDinoForObjectDetection,
+        GroundingDinoImageProcessor,
+        GroundingDinoProcessor,
+    )
 
     from services.perception.backends.models import GroundingDino
 
@@ -136,13 +135,7 @@ def sam(size: Size = "tiny", device: str = "cpu") -> Any:
 
 # ---- COCO detector -----------------------------------------------------------------------------------
 
-COCO_CLASSES = ("person bicycle car motorcycle airplane bus train truck boat traffic_light fire_hydrant stop_sign "
-                "parking_meter bench bird cat dog horse sheep cow elephant bear zebra giraffe backpack umbrella "
-                "handbag tie suitcase frisbee skis snowboard sports_ball kite baseball_bat baseball_glove skateboard "
-                "surfboard tennis_racket bottle wine_glass cup fork knife spoon bowl banana apple sandwich orange "
-                "broccoli carrot hot_dog pizza donut cake chair couch potted_plant bed dining_table toilet tv laptop "
-                "mouse remote keyboard cell_phone microwave oven toaster sink refrigerator book clock vase scissors "
-                "teddy_bear hair_drier toothbrush").split()
+COCO_CLASSES = ["person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck", "boat", "traffic_light", "fire_hydrant", "stop_sign", "parking_meter", "bench", "bird", "cat", "dog", "horse", "sheep", "cow", "elephant", "bear", "zebra", "giraffe", "backpack", "umbrella", "handbag", "tie", "suitcase", "frisbee", "skis", "snowboard", "sports_ball", "kite", "baseball_bat", "baseball_glove", "skateboard", "surfboard", "tennis_racket", "bottle", "wine_glass", "cup", "fork", "knife", "spoon", "bowl", "banana", "apple", "sandwich", "orange", "broccoli", "carrot", "hot_dog", "pizza", "donut", "cake", "chair", "couch", "potted_plant", "bed", "dining_table", "toilet", "tv", "laptop", "mouse", "remote", "keyboard", "cell_phone", "microwave", "oven", "toaster", "sink", "refrigerator", "book", "clock", "vase", "scissors", "teddy_bear", "hair_drier", "toothbrush"]
 
 
 def rt_detr(size: Size = "tiny", device: str = "cpu", threshold: float = 0.8) -> Any:

@@ -13,8 +13,9 @@ import base64
 import json
 import logging
 import threading
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any, AsyncIterator
+from typing import Any
 
 import cv2
 import numpy as np
@@ -59,7 +60,7 @@ class PerceptionBus:
         self.rejected_goals = 0
         self.worker = Worker("perception-loop", self._step)
 
-    def start(self) -> "PerceptionBus":
+    def start(self) -> PerceptionBus:
         self.worker.start()
         return self
 

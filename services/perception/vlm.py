@@ -113,7 +113,7 @@ class QwenVL:
         self._lock = threading.Lock()
 
     @classmethod
-    def load(cls, path: str, device: str = "cpu", dtype: Any = None, max_new_tokens: int = 24) -> "QwenVL":
+    def load(cls, path: str, device: str = "cpu", dtype: Any = None, max_new_tokens: int = 24) -> QwenVL:
         from pathlib import Path
 
         from transformers import AutoImageProcessor, AutoTokenizer, Qwen2_5_VLForConditionalGeneration

@@ -14,8 +14,19 @@ from fastapi.testclient import TestClient
 from services.common.bus import Bus, BusSettings
 from services.common.geometry import camera_pose
 from services.common.keys import Keys
-from services.common.messages import (ActiveGoal, CameraInfo, Detections, Frame, ParsedGoal, Pose2D, SimTruth,
-                                      TruthObject, Verdict, VQAReply, VQARequest)
+from services.common.messages import (
+    ActiveGoal,
+    CameraInfo,
+    Detections,
+    Frame,
+    ParsedGoal,
+    Pose2D,
+    SimTruth,
+    TruthObject,
+    Verdict,
+    VQAReply,
+    VQARequest,
+)
 from services.perception.service import build_app
 from services.perception.settings import Settings
 

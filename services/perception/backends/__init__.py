@@ -3,8 +3,15 @@
 
 from __future__ import annotations
 
-from services.perception.backends.base import (AttributeAnswer, BackendError, Candidate, Confirmation,
-                                               FrameInput, Perception, PerceptionBackend)
+from services.perception.backends.base import (
+    AttributeAnswer,
+    BackendError,
+    Candidate,
+    Confirmation,
+    FrameInput,
+    Perception,
+    PerceptionBackend,
+)
 from services.perception.settings import Settings
 
 __all__ = ["AttributeAnswer", "BackendError", "Candidate", "Confirmation", "FrameInput", "Perception",

@@ -22,15 +22,30 @@ from typing import Any
 import numpy as np
 
 from services.common.messages import AttributeType
-from services.perception.backends.base import (AttributeAnswer, BackendError, Candidate, Confirmation,
-                                               FrameInput, Perception, PerceptionBackend)
+from services.perception.backends.base import (
+    AttributeAnswer,
+    BackendError,
+    Candidate,
+    Confirmation,
+    FrameInput,
+    Perception,
+    PerceptionBackend,
+)
 from services.perception.goal_clip import GoalClip
 from services.perception.goals import GoalSpec
 from services.perception.masks import box_iou, box_mask, clip_box, nms
 from services.perception.settings import Settings
 from services.perception.text_embedding import TextEmbedder
-from services.perception.vlm import (ATTRIBUTE_PROMPT, CATEGORY_PROMPT, OpenAIVision, QwenVL, VisionLanguageModel,
-                                     outline, parse_probability, parse_score)
+from services.perception.vlm import (
+    ATTRIBUTE_PROMPT,
+    CATEGORY_PROMPT,
+    OpenAIVision,
+    QwenVL,
+    VisionLanguageModel,
+    outline,
+    parse_probability,
+    parse_score,
+)
 from services.perception.vocabulary import CategoryMatcher
 
 log = logging.getLogger(__name__)
@@ -61,7 +76,7 @@ def prompt_token_spans(offsets: list[tuple[int, int]], prompts: tuple[str, ...] 
     for p in prompts:
         start = pos
         end = start + len(p.strip())
-        spans.append([t for t, (a, b) in enumerate(offsets) if b > a and a >= start and b <= end])
+        spans.append([t for t, (a, b) in enumerate(offsets) if b > a >= start and b <= end])
         pos = end + 3  # " . "
     return spans
 
@@ -76,7 +91,7 @@ class GroundingDino:
         self.box_threshold, self.text_threshold, self.nms_iou = box_threshold, text_threshold, nms_iou
 
     @classmethod
-    def load(cls, path: str, device: str, dtype: Any, **kw: float) -> "GroundingDino":
+    def load(cls, path: str, device: str, dtype: Any, **kw: float) -> GroundingDino:
         from transformers import AutoModelForZeroShotObjectDetection, AutoProcessor
 
         model = AutoModelForZeroShotObjectDetection.from_pretrained(path, dtype=dtype).to(device)
@@ -127,7 +142,7 @@ class SamSegmenter:
         self.processor = processor
 
     @classmethod
-    def load(cls, path: str, device: str, dtype: Any) -> "SamSegmenter":
+    def load(cls, path: str, device: str, dtype: Any) -> SamSegmenter:
         from transformers import SamModel, SamProcessor
 
         return cls(SamModel.from_pretrained(path, dtype=dtype).to(device), SamProcessor.from_pretrained(path))
@@ -159,7 +174,7 @@ class CocoConfirmer:
         self.classes = [str(v) for _, v in sorted(model.config.id2label.items())]
 
     @classmethod
-    def load(cls, path: str, device: str, dtype: Any, threshold: float) -> "CocoConfirmer":
+    def load(cls, path: str, device: str, dtype: Any, threshold: float) -> CocoConfirmer:
         from transformers import AutoImageProcessor, AutoModelForObjectDetection
 
         model = AutoModelForObjectDetection.from_pretrained(path, dtype=dtype).to(device)
@@ -192,7 +207,7 @@ class ModelsBackend(PerceptionBackend):
         self.s = settings or Settings()
         self.detector, self.segmenter, self.coco, self.vlm, self.clip = detector, segmenter, coco, vlm, clip
         self.embedder = embedder or TextEmbedder(self.s.embedder_path)
-        self.matcher = CategoryMatcher(self.embedder, self.s.sim_match_threshold)
+        self.matcher = CategoryMatcher(self.embedder, self.s.category_match_threshold)
         self._coco_of: dict[str, str | None] = {}
         self._lock = threading.Lock()  # one forward pass at a time on the accelerator
         self.warnings: list[str] = []

@@ -17,10 +17,25 @@ import time
 import numpy as np
 
 from services.common.messages import AttributeType, TruthObject
-from services.perception.backends.base import (AttributeAnswer, BackendError, Candidate, Confirmation,
-                                               FrameInput, Perception, PerceptionBackend)
-from services.perception.colors import (BOXY_WORDS, ROUND_WORDS, VisibilityLimits, canonical_colour,
-                                        colour_in_text, colour_stats, score_colour, score_shape)
+from services.perception.backends.base import (
+    AttributeAnswer,
+    BackendError,
+    Candidate,
+    Confirmation,
+    FrameInput,
+    Perception,
+    PerceptionBackend,
+)
+from services.perception.colors import (
+    BOXY_WORDS,
+    ROUND_WORDS,
+    VisibilityLimits,
+    canonical_colour,
+    colour_in_text,
+    colour_stats,
+    score_colour,
+    score_shape,
+)
 from services.perception.goals import GoalSpec
 from services.perception.masks import bbox_of_mask, box_mask, erode
 from services.perception.settings import Settings
@@ -49,7 +64,7 @@ class SimBackend(PerceptionBackend):
     def __init__(self, settings: Settings | None = None, embedder: TextEmbedder | None = None):
         self.s = settings or Settings()
         self.embedder = embedder or TextEmbedder(self.s.embedder_path)
-        self.matcher = CategoryMatcher(self.embedder, self.s.sim_match_threshold)
+        self.matcher = CategoryMatcher(self.embedder, self.s.category_match_threshold)
         self.limits = VisibilityLimits(self.s.vqa_min_area_px, self.s.vqa_dark_l, self.s.vqa_border_fraction)
         self._assign_cache: dict[tuple[tuple[str, ...], str], tuple[tuple[str, float] | None, tuple[str, float]]] = {}
 
@@ -188,7 +203,7 @@ class SimBackend(PerceptionBackend):
         if obj is None:
             return Confirmation(0.05, "sim", [f"instance {oid} under the mask is not in this frame's truth"])
         strength = float(self.matcher.scores([category], [obj.category])[0, 0])
-        return Confirmation(0.95 if strength >= self.s.sim_match_threshold else 0.05, "sim")
+        return Confirmation(0.95 if strength >= self.s.category_match_threshold else 0.05, "sim")
 
     def attribute(self, frame: FrameInput, mask: np.ndarray, question: str, atype: AttributeType | None,
                   value: str | None) -> AttributeAnswer:

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from perception_synth import make_goal, make_scene
 
 from services.common.geometry import camera_pose
-from services.common.messages import (CameraInfo, Frame, Pose2D, SimTruth, Verdict, VQAKind, VQARequest)
+from services.common.messages import CameraInfo, Frame, Pose2D, SimTruth, Verdict, VQAKind, VQARequest
 from services.perception.engine import PerceptionEngine
 from services.perception.settings import Settings
-
-from perception_synth import make_goal, make_scene
 
 
 def frame_msg(scene, step, episode="ep0", robot="r0"):

@@ -134,7 +134,7 @@ def test_grounding_dino_post_processing_thresholds_labels_and_boxes():
     gd = R.grounding_dino("tiny")
     prompts = ("sofa", "coffee table")
     # Tokens: [CLS] sofa . coffee table . [SEP] -> sofa=1, coffee=3, table=4.
-    logit = lambda p: float(np.log(p / (1 - p)))  # noqa: E731
+    logit = lambda p: float(np.log(p / (1 - p)))
     L = torch.full((1, 4, 16), -20.0)
     L[0, 0, 1] = logit(0.9)            # a sofa at 0.9
     L[0, 1, 4] = logit(0.6)            # a coffee table at 0.6 (via its second token)
@@ -248,7 +248,7 @@ def test_confirmation_branches_coco_then_vlm(embedder):
     be = ModelsBackend(Settings(backend="models"), coco=_FakeCoco([("couch", 0.9, [10, 10, 60, 60]),
                                                                   ("bed", 0.5, [70, 10, 150, 100])]),
                        vlm=vlm, embedder=embedder)
-    mk = lambda label, box: Candidate(label, 0.6, box, np.zeros((120, 160), bool))  # noqa: E731
+    mk = lambda label, box: Candidate(label, 0.6, box, np.zeros((120, 160), bool))
     cands = [mk("sofa", [12, 12, 60, 62]), mk("bed", [70, 10, 150, 100]), mk("nightstand", [0, 0, 20, 20])]
     be._confirm_all(FrameInput("r0", "e", 0, RGB), cands)
     assert (cands[0].confirmed, cands[0].confirm_source) == (True, "coco")      # couch 0.9 >= 0.8

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from perception_synth import make_goal, make_scene
 
 from services.perception.backends.base import FrameInput
 from services.perception.goals import GoalSpec
-
-from perception_synth import make_goal, make_scene
-
 
 
 def _frame(scene, step=0, episode="ep0"):
