@@ -132,7 +132,7 @@ class EpisodeRunner:
 
     def list_episodes(self, split: str, n: int, seed: int) -> list[str]:
         try:
-            r = self._http.get(f"{self.ep.sim_url}/episodes", params={"split": split, "n": n, "seed": seed})
+            r = self._http.get(f"{self.ep.sim_url}/episodes", params={"split": split, "limit": 10_000})
         except httpx.HTTPError as exc:
             raise RunError(f"simulator unreachable at {self.ep.sim_url}: {type(exc).__name__}") from None
         if r.status_code != 200:

@@ -74,6 +74,7 @@ class EpisodeRunner:
         self.vqa_calls = 0
         self.vqa_failures = 0
         self.last_decision: Decision | None = None
+        self._predicted_at: tuple[int, int] | None = None
 
     # ---- helpers -----------------------------------------------------------------------------------
     def rejections(self) -> list[Rejection]:
@@ -161,10 +162,24 @@ class EpisodeRunner:
         if path is None:
             self.explorer.fail(goal.x_m, goal.y_m, "no path")
             return Decision(ActionType.TURN_LEFT, EpisodeState.EXPLORING, "frontier lost; re-planning", cand)
-        wx, wy = lookahead_point(path, x, y, self.cfg.motion.lookahead_m)
-        act = action_towards(x, y, yaw, wx, wy, costmap, self.cfg.motion)
+        act = self._drive(path, costmap, x, y, yaw)
         st = EpisodeState.NAVIGATING if out.accepted is not None else EpisodeState.EXPLORING
         return Decision(act, st, f"{goal.reason} at ({goal.x_m:.2f}, {goal.y_m:.2f}), value {goal.value:.3f}", cand)
+
+    def _drive(self, path: list[tuple[float, float]], costmap: CostMap, x: float, y: float, yaw: float) -> ActionType:
+        wx, wy = lookahead_point(path, x, y, self.cfg.motion.lookahead_m, costmap)
+        act = action_towards(x, y, yaw, wx, wy, costmap, self.cfg.motion)
+        if costmap.predicted_block is not None:
+            here = (round(x / 0.05), round(y / 0.05))
+            if self._predicted_at == here:
+                # Predicted blocked twice from the same spot: the coarse plan and the fine grid disagree.
+                # Let the robot try; a real collision is remembered by the stuck monitor.
+                self._predicted_at = None
+                return ActionType.FORWARD
+            self._predicted_at = here
+            # The plan runs into a cell the fine grid calls blocked: remember it so the next plan avoids it.
+            self.stuck.blocked_xy.append(costmap.predicted_block)
+        return act
 
     def _approach(self, inst: InstanceSummary, field_: DistanceField, costmap: CostMap, x: float, y: float,
                   yaw: float, stop: bool, rooms: RoomView | None = None) -> Decision | None:
@@ -201,7 +216,6 @@ class EpisodeRunner:
         path = field_.path_to(sx, sy)
         if path is None:
             return None
-        wx, wy = lookahead_point(path, x, y, self.cfg.motion.lookahead_m)
-        act = action_towards(x, y, yaw, wx, wy, costmap, self.cfg.motion)
+        act = self._drive(path, costmap, x, y, yaw)
         verb = "approaching verified" if stop else "approaching candidate"
         return Decision(act, state, f"{verb} {inst.category} #{inst.id}", inst.id)

@@ -62,6 +62,7 @@ class Explorer:
     blacklist: list[tuple[float, float]] = field(default_factory=list)
     tries: dict[tuple[int, int], int] = field(default_factory=dict)
     goal: FrontierGoal | None = None
+    second_pass: bool = False
     log: list[str] = field(default_factory=list)
 
     # ---- initial look -----------------------------------------------------------------------------
@@ -148,6 +149,14 @@ class Explorer:
             else:
                 self.fail(f.x_m, f.y_m, "unreachable")
         if not scored:
+            if self.blacklist and not self.second_pass:
+                # Everything left was given up on: forget the blacklist once and try again (the map has
+                # grown since, so a frontier that was unreachable may not be any more).
+                self.second_pass = True
+                self.log.append(f"step {step}: no frontier left; clearing {len(self.blacklist)} blacklisted")
+                self.blacklist.clear()
+                self.tries.clear()
+                return self.choose(frontiers, reach, agent_xy, step, override_room)
             return None
         if override_room is not None and self._override_ready([s[0] for s in scored], override_room):
             in_room = [s for s in scored if s[0].room_id == override_room]

@@ -45,6 +45,8 @@ class MotionConfig:
     heading_tol_rad: float = math.radians(16.0)
     stuck_move_m: float = 0.05     # a forward that moved less than this counts as blocked
     blocked_radius_m: float = 0.12
+    recovery_turns: int = 3        # turns of one stuck recovery before planning again
+    fine_margin_m: float = 0.0     # extra clearance demanded of straight moves on the fine grid
 
 
 class CostMap:
@@ -73,6 +75,11 @@ class CostMap:
             free_c &= ~obst_c
         self.free = free_c
         self.obstacle = obst_c
+        self.fine_nav = nav
+        m = int(round(cfg.fine_margin_m / grid.cell_m))
+        # A navigable grid from a mapper may be a cell more generous than the body's true clearance.
+        self.fine_safe = ndimage.binary_erosion(nav, iterations=m, border_value=0) if m > 0 else nav
+        self.predicted_block: tuple[float, float] | None = None
         clear = ndimage.distance_transform_edt(~obst_c) * self.grid.cell_m if obst_c.any() else \
             np.full(obst_c.shape, 1e3)
         # A coarse obstacle cell's centre may lie up to half a cell from the real wall face.
@@ -109,6 +116,20 @@ class CostMap:
 
     def inside(self, i: int, j: int) -> bool:
         return 0 <= i < self.grid.rows and 0 <= j < self.grid.cols
+
+    def segment_free(self, x0: float, y0: float, x1: float, y1: float, step_m: float = 0.05) -> bool:
+        """Whether the agent's centre can slide from (x0, y0) to (x1, y1) on the fine navigable grid
+        (sampled every ``step_m``; the start point itself is not checked, the agent stands there)."""
+        length = math.hypot(x1 - x0, y1 - y0)
+        n = max(1, int(math.ceil(length / step_m)))
+        t = np.arange(1, n + 1) / n
+        i, j = self.fine.to_cell(x0 + t * (x1 - x0), y0 + t * (y1 - y0))
+        ok = self.fine.inside(i, j)
+        if not ok.all():
+            return False
+        # Near the start the agent may already stand inside the margin: there the plain grid decides.
+        far = t * length > 0.1
+        return bool(self.fine_nav[i, j].all() and self.fine_safe[i[far], j[far]].all())
 
     def is_traversable(self, x_m: float, y_m: float) -> bool:
         i, j = self.cell(x_m, y_m)
@@ -206,11 +227,23 @@ class DistanceField:
         return list(zip(xs.tolist(), ys.tolist()))
 
 
-def lookahead_point(path: list[tuple[float, float]], x_m: float, y_m: float, lookahead_m: float
-                    ) -> tuple[float, float]:
-    """The first path point at least ``lookahead_m`` from the agent (the last point otherwise)."""
+def lookahead_point(path: list[tuple[float, float]], x_m: float, y_m: float, lookahead_m: float,
+                    costmap: CostMap | None = None) -> tuple[float, float]:
+    """The farthest path point within ``lookahead_m`` of the agent that it can drive to in a straight
+    line (on the fine navigable grid when ``costmap`` is given), so that corners are not cut."""
+    best = None
     for px, py in path:
-        if math.hypot(px - x_m, py - y_m) >= lookahead_m:
+        d = math.hypot(px - x_m, py - y_m)
+        if d > lookahead_m:
+            break
+        if d < 1e-6:
+            continue
+        if costmap is None or costmap.segment_free(x_m, y_m, px, py):
+            best = (px, py)
+    if best is not None:
+        return best
+    for px, py in path:   # nothing visible within reach: the first point beyond the agent's cell
+        if math.hypot(px - x_m, py - y_m) >= 0.5 * lookahead_m:
             return px, py
     return path[-1]
 
@@ -219,13 +252,15 @@ def action_towards(x_m: float, y_m: float, yaw_rad: float, wx: float, wy: float,
                    cfg: MotionConfig = MotionConfig()) -> ActionType:
     """Turn until the waypoint is within the heading tolerance, then go forward.
 
-    A forward whose landing cell is not traversable becomes a turn towards the waypoint side."""
+    A forward that the fine navigable grid says would collide becomes a turn towards the waypoint side,
+    and the blocked point is left in ``costmap.predicted_block`` for the caller to avoid next time."""
     err = float(wrap_angle(math.atan2(wy - y_m, wx - x_m) - yaw_rad))
     if abs(err) > cfg.heading_tol_rad:
         return ActionType.TURN_LEFT if err > 0 else ActionType.TURN_RIGHT
     if costmap is not None:
         fx, fy = x_m + cfg.forward_m * math.cos(yaw_rad), y_m + cfg.forward_m * math.sin(yaw_rad)
-        if not costmap.is_traversable(fx, fy) and costmap.is_traversable(x_m, y_m):
+        if not costmap.segment_free(x_m, y_m, fx, fy):
+            costmap.predicted_block = (fx, fy)
             return ActionType.TURN_LEFT if err >= 0 else ActionType.TURN_RIGHT
     return ActionType.FORWARD
 
@@ -247,6 +282,8 @@ class StuckMonitor:
     blocked_xy: list[tuple[float, float]] = field(default_factory=list)
     consecutive: int = 0
     total: int = 0
+    recoveries: int = 0
+    _recovery_left: int = 0
     _last: tuple[float, float, float, ActionType] | None = None
 
     def update(self, x_m: float, y_m: float, yaw_rad: float) -> bool:
@@ -272,7 +309,13 @@ class StuckMonitor:
             self._last = (self._last[0], self._last[1], self._last[2], action)
 
     def recovery_action(self) -> ActionType | None:
-        """After repeated blocked forwards, turn away (alternating sides) before re-planning."""
-        if self.consecutive >= 3:
-            return ActionType.TURN_LEFT if (self.total // 3) % 2 == 0 else ActionType.TURN_RIGHT
+        """After repeated blocked forwards, a few turns away (alternating sides between recoveries)
+        before planning again around the cells now marked blocked."""
+        if self.consecutive >= 3 and self._recovery_left == 0:
+            self._recovery_left = self.cfg.recovery_turns
+            self.consecutive = 0
+            self.recoveries += 1
+        if self._recovery_left > 0:
+            self._recovery_left -= 1
+            return ActionType.TURN_LEFT if self.recoveries % 2 == 1 else ActionType.TURN_RIGHT
         return None

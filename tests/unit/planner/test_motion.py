@@ -132,7 +132,8 @@ def test_stuck_monitor_marks_the_cell_ahead_and_recovers() -> None:
     assert st.consecutive == 3 and len(st.blocked_xy) == 3
     bx, by = st.blocked_xy[0]
     assert bx > 1.0 and abs(by - 1.0) < 1e-9
-    assert st.recovery_action() in (ActionType.TURN_LEFT, ActionType.TURN_RIGHT)
+    turns = [st.recovery_action() for _ in range(4)]
+    assert turns[:3] == [ActionType.TURN_LEFT] * 3 and turns[3] is None   # bounded, then re-plan
     st.record(ActionType.FORWARD)
     assert st.update(1.25, 1.0, 0.0) is False and st.consecutive == 0
 
