@@ -40,7 +40,7 @@ from services.perception.goals import GoalSpec
 from services.perception.masks import bbox_of_mask, box_mask, erode
 from services.perception.settings import Settings
 from services.perception.text_embedding import TextEmbedder
-from services.perception.vocabulary import CategoryMatcher
+from services.perception.vocabulary import CategoryMatcher, normalise
 
 BACKGROUND_TEXT = "the walls, floor and ceiling of an empty room"
 _MAX_LUT_ID = 1 << 22  # ids above this go through np.unique instead of a dense lookup table
@@ -120,6 +120,10 @@ class SimBackend(PerceptionBackend):
         ids = self._truth(frame)
         objects = {o.instance_id: o for o in frame.objects}
         areas = self._areas(ids, list(objects))
+        # One batched encode for every string this frame needs that is not cached yet (first sight of
+        # a category or object description); later frames of the episode hit the cache only.
+        self.embedder.embed([normalise(p) for p in goal.prompts] + [normalise(o.category) for o in objects.values()]
+                            + [describe(o) for o in objects.values()] + [goal.caption, BACKGROUND_TEXT])
         plan: list[tuple[TruthObject, str, float, bool]] = []  # object, label, strength, is_true_match
         for oid in sorted(objects):
             obj = objects[oid]
