@@ -156,6 +156,12 @@ class EpisodeRunner:
             if out.accepted is not None:
                 return Decision(ActionType.TURN_LEFT, EpisodeState.NAVIGATING,
                                 "target not reachable yet and no frontier left; looking around", cand)
+            fb = self.verifier.fallback(state.instances) if not self.verifier.baseline else None
+            if fb is not None:
+                dec = self._approach(fb, field_, costmap, x, y, yaw, stop=True, rooms=rooms)
+                if dec is not None:
+                    return Decision(dec.action, dec.state, f"exploration exhausted; best remaining candidate: "
+                                    f"{dec.reason}", fb.id)
             return Decision(ActionType.STOP, EpisodeState.FAILED, "exploration exhausted: no reachable frontier "
                             "and no verified target")
         path = field_.path_to(*goal.goal_xy)

@@ -342,6 +342,18 @@ class Verifier:
             return self._accept(rec, inst, out, "passed the enabled checks")
         return out
 
+    def fallback(self, instances: Sequence[InstanceSummary]) -> InstanceSummary | None:
+        """When exploration is exhausted: the most plausible candidate left. One that failed only the
+        relation check (or was never fully checked) beats stopping nowhere; intrinsic failures stay out."""
+        best = None
+        for inst in self.candidates(instances):
+            rec = self.records.get(inst.id)
+            if rec is not None and rec.rejected is not None and rec.evidence is None:
+                continue      # failed its attributes
+            if best is None:
+                best = inst
+        return best
+
     def _accept(self, rec: Candidate, inst: InstanceSummary, out: VerifyOutcome, detail: str) -> VerifyOutcome:
         rec.accepted = True
         rec.detail = detail

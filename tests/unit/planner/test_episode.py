@@ -1,0 +1,85 @@
+"""The per-goal decision loop on hand-made map states."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.common import messages as m
+from services.planner.episode import EpisodeConfig, EpisodeRunner, goal_for_mode
+from services.planner.exploration import ExplorationConfig
+
+GRID = m.GridInfo(origin_x_m=0.0, origin_y_m=0.0, cell_m=0.05, rows=80, cols=120)
+GOAL = m.ParsedGoal(target="dresser", caption="the dresser next to the bed",
+                    context={"dresser": ["dresser"], "bed": ["bed"]},
+                    relations=[m.Relation(ref="bed", tgt="dresser", rtype="near")])
+
+
+def arrays() -> dict[str, np.ndarray]:
+    nav = np.zeros((GRID.rows, GRID.cols), np.uint8)
+    nav[4:-4, 4:-4] = 1
+    return {"navigable": nav, "explored": np.ones_like(nav), "rooms": np.where(nav > 0, 0, -1).astype(np.int32)}
+
+
+def ms(step, x, y, yaw, instances=(), frontiers=()) -> m.MapState:
+    return m.MapState(episode_id="e", step=step, robot="r", grid=GRID, pose=m.Pose2D(x_m=x, y_m=y, yaw_rad=yaw),
+                      instances=list(instances), frontiers=list(frontiers))
+
+
+def drive(runner: EpisodeRunner, x, y, yaw, instances=(), frontiers=(), steps=80):
+    acts = []
+    for t in range(steps):
+        d = runner.decide(ms(t, x, y, yaw, instances, frontiers), arrays())
+        acts.append(d)
+        if d.action is m.ActionType.STOP:
+            break
+        if d.action is m.ActionType.FORWARD:
+            x, y = x + 0.25 * math.cos(yaw), y + 0.25 * math.sin(yaw)
+        elif d.action is m.ActionType.TURN_LEFT:
+            yaw += math.radians(30)
+        else:
+            yaw -= math.radians(30)
+    return acts, (x, y)
+
+
+def inst(i, cat, x, y):
+    return m.InstanceSummary(id=i, category=cat, center_m=[x, y, 0.4], height_m=0.8, room_id=0)
+
+
+def test_initial_look_then_exploration() -> None:
+    r = EpisodeRunner(GOAL, m.PlannerOptions())
+    fr = [m.Frontier(id=0, x_m=5.0, y_m=3.0, size_cells=10, value=0.5, room_id=0)]
+    acts, _ = drive(r, 1.0, 1.0, 0.0, frontiers=fr, steps=20)
+    assert [a.action for a in acts[:12]] == [m.ActionType.TURN_LEFT] * 12
+    assert m.ActionType.FORWARD in [a.action for a in acts[12:]]
+    assert acts[-1].state is m.EpisodeState.EXPLORING
+
+
+def test_verified_target_is_approached_and_stopped_at() -> None:
+    cfg = EpisodeConfig(exploration=ExplorationConfig(initial_turns=0))
+    r = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    acts, (x, y) = drive(r, 1.0, 1.0, 0.0, [inst(1, "dresser", 5.0, 2.0), inst(2, "bed", 5.0, 3.0)])
+    assert acts[-1].action is m.ActionType.STOP and acts[-1].candidate_id == 1
+    assert acts[-1].state is m.EpisodeState.STOPPED
+    assert math.hypot(x - 5.0, y - 2.0) < 1.0
+    assert r.decide(ms(99, x, y, 0.0), arrays()).action is m.ActionType.STOP   # ended stays ended
+
+
+def test_exhausted_exploration_falls_back_or_fails() -> None:
+    cfg = EpisodeConfig(exploration=ExplorationConfig(initial_turns=0))
+    r = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    d = r.decide(ms(0, 1.0, 1.0, 0.0), arrays())
+    assert d.action is m.ActionType.STOP and d.state is m.EpisodeState.FAILED
+    # A candidate that failed only its relations is still better than stopping nowhere.
+    r = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    acts, (x, y) = drive(r, 1.0, 1.0, 0.0, [inst(1, "dresser", 5.0, 2.0)])
+    assert r.rejections() and r.rejections()[0].reason.startswith("extrinsic")
+    assert acts[-1].action is m.ActionType.STOP and "best remaining" in acts[-1].reason
+    assert math.hypot(x - 5.0, y - 2.0) < 1.0
+
+
+def test_vlfm_mode_goal_is_category_only() -> None:
+    g = goal_for_mode(GOAL, m.PlannerOptions(mode="vlfm"))
+    assert g.caption == "dresser" and g.prompts == ["dresser"] and not g.relations
+    assert goal_for_mode(GOAL, m.PlannerOptions()) is GOAL
