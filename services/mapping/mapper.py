@@ -140,7 +140,7 @@ class Mapper:
             gated, voxel_m=p.wall_voxel_m, inlier_m=p.wall_inlier_m, min_inliers=p.wall_min_inliers,
             max_iterations=p.wall_max_iterations, max_abs_nz=p.wall_max_abs_nz, max_planes=p.wall_max_planes,
             max_attempts=p.wall_max_attempts, min_height_m=p.wall_min_height_m, min_length_m=p.wall_min_length_m,
-            seed=fd.frame.step)
+            min_column_m=p.wall_min_column_m, seed=fd.frame.step)
         self.walls.add(planes)
         t_walls = _ms(t0)
         self.frames += 1

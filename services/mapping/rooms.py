@@ -48,7 +48,7 @@ def close_doorways(barrier: np.ndarray, orient: np.ndarray, door_max_cells: int)
         # Neighbouring direction bins belong to the same physical wall when the fit wobbles.
         for nb in ((b - 1) % N_ORIENT_BINS, (b + 1) % N_ORIENT_BINS):
             sel |= ((barrier > 0) & (orient == nb)).astype(np.uint8)
-        angle = (b + 0.5) * math.pi / N_ORIENT_BINS
+        angle = b * math.pi / N_ORIENT_BINS
         k = _line_kernel(door_max_cells + 1, angle)
         padded = cv2.copyMakeBorder(sel, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0)
         closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, k)[pad:-pad, pad:-pad]

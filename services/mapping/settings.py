@@ -50,6 +50,8 @@ class MapParams(BaseSettings):
     wall_max_planes: int = Field(default=3, ge=0, description="Planes kept per frame")
     wall_max_attempts: int = Field(default=6, ge=1, description="RANSAC runs per frame (non-vertical ones count)")
     wall_min_height_m: float = Field(default=0.5, ge=0, description="Planes spanning less height are dropped, m")
+    wall_min_column_m: float = Field(default=0.3, ge=0, description="Plane stretches less tall than this "
+                                     "(the line where a plane cuts the ceiling) are not wall, m")
     wall_min_length_m: float = Field(default=0.3, ge=0, description="Planes shorter along the floor are dropped, m")
     wall_min_hits: int = Field(default=1, ge=1, description="Frames that must see a wall cell")
     lintel_min_z_m: float = Field(default=1.9, description="Wall cells seen only above this height are door "

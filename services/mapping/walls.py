@@ -22,7 +22,7 @@ import numpy as np
 
 from services.mapping.grid import MapGrid, Window
 
-N_ORIENT_BINS = 12  # wall direction bins over [0, pi): 15 degrees each
+N_ORIENT_BINS = 12  # wall direction bins over [0, pi): 15 degrees each, centred on k * 15 degrees
 NO_ORIENT = 255
 
 
@@ -54,6 +54,17 @@ def voxel_down(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return points[first]
 
 
+def tall_columns(s_m: np.ndarray, z_m: np.ndarray, bin_m: float, min_span_m: float) -> np.ndarray:
+    """Boolean mask of points whose ``bin_m`` stretch along the wall spans at least ``min_span_m`` in height."""
+    b = np.floor((s_m - s_m.min()) / bin_m).astype(np.int64)
+    n = int(b.max()) + 1
+    zmin = np.full(n, np.inf)
+    zmax = np.full(n, -np.inf)
+    np.minimum.at(zmin, b, z_m)
+    np.maximum.at(zmax, b, z_m)
+    return (zmax - zmin)[b] >= min_span_m
+
+
 def gate_wall_points(points_w: np.ndarray, depth_m: np.ndarray, range_min_m: float, range_max_m: float,
                      min_z_m: float, max_z_m: float) -> np.ndarray:
     """Points whose camera depth and world height are inside the wall gates."""
@@ -64,8 +75,13 @@ def gate_wall_points(points_w: np.ndarray, depth_m: np.ndarray, range_min_m: flo
 
 def find_wall_planes(points_w: np.ndarray, *, voxel_m: float, inlier_m: float, min_inliers: int,
                      max_iterations: int, max_abs_nz: float, max_planes: int, max_attempts: int,
-                     min_height_m: float, min_length_m: float, seed: int = 0) -> list[WallPlane]:
-    """Iterative RANSAC for vertical planes in gated world points (N, 3), metres."""
+                     min_height_m: float, min_length_m: float, min_column_m: float = 0.3,
+                     seed: int = 0) -> list[WallPlane]:
+    """Iterative RANSAC for vertical planes in gated world points (N, 3), metres.
+
+    Inliers are kept only where the plane is at least ``min_column_m`` tall (per ``voxel_m`` stretch
+    along the wall); planes are kept when their kept inliers span ``min_height_m`` and ``min_length_m``.
+    """
     import open3d as o3d  # local: heavy, and only this stage needs it
 
     pts = voxel_down(np.asarray(points_w, np.float64), voxel_m)
@@ -93,6 +109,12 @@ def find_wall_planes(points_w: np.ndarray, *, voxel_m: float, inlier_m: float, m
         along = np.array([-n[1], n[0]])
         along /= np.linalg.norm(along) or 1.0
         s = inl[:, 0] * along[0] + inl[:, 1] * along[1]
+        # Keep only the stretches of the plane that are tall: an infinite plane also collects the thin
+        # line where it cuts the ceiling (or a table top), which would draw a wall across a room.
+        keep_in = tall_columns(s, inl[:, 2], voxel_m, min_column_m)
+        inl, s = inl[keep_in], s[keep_in]
+        if len(inl) < max(3, min_inliers // 2):
+            continue
         lo, hi = np.percentile(s, [2, 98])
         zlo, zhi = np.percentile(inl[:, 2], [2, 98])
         if hi - lo < min_length_m or zhi - zlo < min_height_m:
@@ -129,7 +151,8 @@ class WallMap:
             np.minimum.at(zmin, inv, z)
             mz = self.min_z_m.reshape(-1)
             mz[cells] = np.minimum(mz[cells], zmin)
-            b = int(pl.direction_rad / math.pi * N_ORIENT_BINS) % N_ORIENT_BINS
+            # Bins centred on multiples of 15 degrees, so axis-aligned walls get exact 0/90 degree bins.
+            b = int(round(pl.direction_rad / math.pi * N_ORIENT_BINS)) % N_ORIENT_BINS
             self.orient.reshape(-1)[cells] = b
             all_cells.append(cells)
         if not all_cells:
