@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
                        f"tcp/{LOOPBACK}:{zport}", os.environ.get("CNAV_API_TOKEN"))
     else:
         env = {"CNAV_SIM_SPLIT": args.split, "CNAV_SIM_N": str(args.n), "CNAV_SIM_SEED": str(args.seed),
-               "CNAV_SIM_RELIABLE_FRAMES": "true"}
+               "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
         try:
             launcher = Launcher(args.run_dir, zport, ports, extra_env=env)
             say(f"starting the stack (logs in {launcher.run_dir}/logs)")

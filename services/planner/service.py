@@ -7,6 +7,7 @@ HTTP (the stack's public face):
   ``GET /goals/{id}``      state, steps, current candidate, rejected candidates with reasons.
   ``DELETE /goals/{id}``   cancels.
   ``GET /status``          every robot's goal and the step-loop counters.
+  ``GET /``, ``WS /ws``    the live viewer (:mod:`services.planner.viewer`), unless ``viewer`` is off.
 Bus (one process serves many robots; per-robot state keyed by the ``{robot}`` key chunk):
   publishes ``cnav/{robot}/goal`` (ActiveGoal), ``cnav/{robot}/action`` (Action), ``cnav/{robot}/status``
   (EpisodeStatus, one per step), all reliable;
@@ -473,9 +474,18 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         state.details["robots"] = lambda: ",".join(sorted(planner.active)) or "none"
         state.details["worker_errors"] = lambda: str(planner.worker.errors)
         planner.worker.start()
+        hub = None
+        if settings.viewer:
+            # The live viewer (``GET /``, ``WS /ws``) needs the bus, so its routes join the app here.
+            from services.planner.viewer import ViewerHub, viewer_router
+
+            hub = ViewerHub(bus, max_hz=settings.viewer_hz).start()
+            app.include_router(viewer_router(hub, settings.robot))
         try:
             yield
         finally:
+            if hub is not None:
+                hub.stop()
             planner.worker.stop()
             bus.close()
 

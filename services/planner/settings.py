@@ -46,6 +46,9 @@ class Settings(ServiceSettings):
     frontier_stall_steps: int = Field(default=20, ge=1)
     defer_frames: int = Field(default=5, ge=1, description="Frames logged before re-asking an Unknown")
     same_room_geodesic_m: float = Field(default=3.0, gt=0)
+    viewer: bool = Field(default=True, description="Serve the live viewer at / (it decodes every frame; "
+                         "benchmarks on a small machine may turn it off)")
+    viewer_hz: float = Field(default=4.0, gt=0, le=30, description="Viewer refresh rate, Hz")
     max_history: int = Field(default=200, ge=1, description="Finished goals kept for GET /goals/{id}")
 
     def default_options(self) -> PlannerOptions:

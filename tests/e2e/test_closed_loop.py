@@ -49,7 +49,7 @@ def stack(tmp_path_factory):
              "mapping": base + 5}
     run_dir = tmp_path_factory.mktemp("stack")
     env = {"CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_N": "2", "CNAV_SIM_SEED": "0",
-           "CNAV_SIM_RELIABLE_FRAMES": "true"}
+           "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
     launcher = Launcher(run_dir, base, ports, extra_env=env, health_timeout_s=180)
     launcher.up(progress=False)
     urls = launcher.stack.urls()
