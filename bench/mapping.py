@@ -57,7 +57,7 @@ class BoxBuilding:
     extent: tuple[float, float] = (0.0, 0.0)
 
     @classmethod
-    def generate(cls, seed: int, max_rooms_x: int = 3, max_rooms_y: int = 2, furniture: bool = True) -> "BoxBuilding":
+    def generate(cls, seed: int, max_rooms_x: int = 3, max_rooms_y: int = 2, furniture: bool = True) -> BoxBuilding:
         rng = np.random.default_rng(seed)
         nx, ny = int(rng.integers(1, max_rooms_x + 1)), int(rng.integers(1, max_rooms_y + 1))
         if nx * ny == 1:
@@ -285,8 +285,8 @@ def _seed_instances(mapper, n: int, rng: np.random.Generator) -> None:
 
 
 def run(frames: int = 30, seed: int = 3, instances: int = 50, width: int = 640, height: int = 480) -> dict:
-    from services.mapping.mapper import MAP_STATE_ENCODINGS, Mapper, prepare_frame
     from services.common.codec import encode
+    from services.mapping.mapper import MAP_STATE_ENCODINGS, Mapper, prepare_frame
     from services.mapping.settings import MapParams
 
     params = MapParams()

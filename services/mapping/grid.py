@@ -63,7 +63,7 @@ class MapGrid:
     _box: list[int] | None = field(default=None)  # [i_min, i_max, j_min, j_max], inclusive
 
     @classmethod
-    def centered(cls, x_m: float, y_m: float, size_m: float, cell_m: float) -> "MapGrid":
+    def centered(cls, x_m: float, y_m: float, size_m: float, cell_m: float) -> MapGrid:
         return cls(GridSpec.centered(x_m, y_m, size_m, cell_m))
 
     def window(self, x_m: float, y_m: float, radius_m: float) -> Window:

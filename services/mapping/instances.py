@@ -299,7 +299,7 @@ class InstanceStore:
             for k, v in other.intrinsic.items():
                 ins.intrinsic.setdefault(k, v)
 
-    def absorb_matching(self, ins: Instance, store: "InstanceStore") -> list[int]:
+    def absorb_matching(self, ins: Instance, store: InstanceStore) -> list[int]:
         """Move every instance of ``store`` that matches ``ins`` into it (promotion); returns their ids."""
         moved = []
         while True:

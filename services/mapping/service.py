@@ -13,8 +13,8 @@ import io
 import logging
 import threading
 import time
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import AsyncIterator
 
 import numpy as np
 from fastapi import FastAPI, HTTPException, Query

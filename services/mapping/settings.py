@@ -79,7 +79,7 @@ class MapParams(BaseSettings):
     frontier_value_radius_m: float = Field(default=0.5, ge=0)
 
     @model_validator(mode="after")
-    def _bands(self) -> "MapParams":
+    def _bands(self) -> MapParams:
         if self.obstacle_max_z_m <= self.obstacle_min_z_m:
             raise ValueError("obstacle_max_z_m must exceed obstacle_min_z_m")
         if self.wall_max_z_m <= self.wall_min_z_m:

@@ -8,11 +8,11 @@ import pytest
 
 from services.common.geometry import GridSpec, Intrinsics
 from services.mapping.frontiers import find_frontiers
+from services.mapping.grid import MapGrid
 from services.mapping.instances import InstanceMap, Observation, View, hash_subsample, overlap, pack_voxels
 from services.mapping.render import render_layer
 from services.mapping.rooms import close_doorways, line_of_sight, same_room, segment_rooms
 from services.mapping.value_map import ValueMap, view_confidence
-from services.mapping.grid import MapGrid
 from services.mapping.walls import find_wall_planes
 
 pytestmark = pytest.mark.timeout(60)

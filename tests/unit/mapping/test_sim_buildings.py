@@ -22,7 +22,7 @@ from services.mapping.mapper import Mapper, prepare_frame
 from services.mapping.settings import MapParams
 
 sim_scene = pytest.importorskip("services.sim.scene", reason="the embedded simulator is not importable")
-from services.sim.render import CameraSpec, Renderer  # noqa: E402
+from services.sim.render import CameraSpec, Renderer
 
 pytestmark = pytest.mark.timeout(300)
 N_BUILDINGS = 20
