@@ -95,11 +95,13 @@ class RoomView:
             if straight > max_m:
                 return straight            # geodesic is never shorter than straight-line
             # Sight line through the room (end cells excluded: centres may sit on unlabelled cells).
-            n = max(2, int(math.ceil(straight / g.cell_m)))
-            ts = np.linspace(0.0, 1.0, n + 1)[1:-1]
+            n = max(2, int(math.ceil(straight / (0.5 * g.cell_m))))
+            ts = np.linspace(0.0, 1.0, n + 1)
+            along = ts * straight
+            ts = ts[(along > 0.15) & (along < straight - 0.15)]   # centres may sit on wall-adjacent cells
             i, j = g.to_cell(x_m + ts * (x - x_m), y_m + ts * (y - y_m))
             ok = g.inside(i, j)
-            if ok.all() and (self.labels[i, j] == room_id).mean() >= 0.9:
+            if ok.all() and bool((self.labels[i, j] == room_id).all()):
                 return straight
             d, i0, j0 = fmm()
             ci, cj = (int(v) for v in g.to_cell(x, y))

@@ -138,3 +138,21 @@ def test_unknown_defers_and_focuses_the_candidate() -> None:
         out = v.step(s, [seen, bed], rooms(), ask)
     assert out.accepted is not None and out.accepted.id == 1
     assert ask.calls[-1] == (1, 5)     # re-asked on the best-similarity frame of the five
+
+
+def test_same_room_distance_is_geodesic_around_a_partition() -> None:
+    # An L-shaped room: a partition wall from x = 2.5 m, y = 0..3.5 m splits the 5 m x 5 m square except
+    # for a gap at the top; two points 1.2 m apart on either side are ~6 m apart through the room.
+    grid = GridSpec(0.0, 0.0, 0.05, 100, 100)
+    lab = np.zeros(grid.shape, np.int32)
+    lab[:70, 49:51] = -1
+    rv = RoomView(lab, grid)
+    dist = rv.geodesic_from(1.9, 1.0, 0, 3.0)
+    assert abs(dist(1.9, 2.0) - 1.0) < 0.05                     # in sight: straight-line
+    assert dist(3.1, 1.0) > 3.0                                 # behind the partition: the long way round
+    g = goal(questions=False)
+    d = inst(1, "dresser", 1.9, 1.0, room=0)
+    bed_behind = inst(2, "bed", 3.1, 1.0, room=0)
+    assert not check_extrinsic(d, g, [d, bed_behind], rv).accepted
+    bed_near = inst(3, "bed", 1.9, 2.2, room=0)
+    assert check_extrinsic(d, g, [d, bed_behind, bed_near], rv).accepted
