@@ -186,8 +186,13 @@ class EpisodeRunner:
                 result = rr.json()
         if result is None:
             raise RunError(f"{episode_id}: no result within {deadline - t0:.0f} s")
-        status = self._http.get(f"{self.ep.planner_url}/goals/{goal_id}")
-        planner = status.json() if status.status_code == 200 else {}
+        planner: dict[str, Any] = {}
+        for _ in range(20):    # the planner closes its record when it sees the same result: give it a moment
+            status = self._http.get(f"{self.ep.planner_url}/goals/{goal_id}")
+            planner = status.json() if status.status_code == 200 else {}
+            if planner.get("result") is not None or status.status_code != 200:
+                break
+            time.sleep(0.05)
         return {**result, "wall_s": wall, "goal_id": goal_id, "target": info.get("target"),
                 "planner_state": planner.get("state"), "planner_reason": planner.get("reason"),
                 "rejections": len(planner.get("rejections") or []), "vqa_calls": planner.get("vqa_calls", 0)}
