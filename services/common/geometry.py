@@ -77,36 +77,56 @@ def yaw_of(T_world_cam: np.ndarray) -> float:
     return math.atan2(fwd[1], fwd[0])
 
 
+def transform_points(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Apply the 4x4 rigid transform ``T`` to points (N, 3).
+
+    Written as three multiply-adds per axis rather than an ``(N, 3) @ (3, 3)`` product: OpenBLAS spends
+    tens of milliseconds starting threads for such skinny products, the element-wise form a few.
+    """
+    T = np.asarray(T, np.float64)
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    out = np.empty((len(points), 3), np.float64)
+    for k in range(3):
+        out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
+    return out
+
+
+def pixels_to_world(rows: np.ndarray, cols: np.ndarray, depth_m: np.ndarray, intr: Intrinsics,
+                    T_world_cam: np.ndarray | None) -> np.ndarray:
+    """Points (N, 3) of pixels ``(rows, cols)`` at camera depth ``depth_m`` (N,), metres; world frame when
+    ``T_world_cam`` is given, camera frame otherwise."""
+    d = np.asarray(depth_m, np.float64)
+    pc = np.empty((len(d), 3), np.float64)
+    pc[:, 0] = (np.asarray(cols) - intr.cx_px) * d / intr.fx_px
+    pc[:, 1] = (np.asarray(rows) - intr.cy_px) * d / intr.fy_px
+    pc[:, 2] = d
+    return pc if T_world_cam is None else transform_points(pc, T_world_cam)
+
+
 def backproject(depth_m: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray | None = None,
                 stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Depth image (metres, 0 or non-finite = no return) to 3D points.
 
     Returns ``(points, pixel_index)``: ``points`` (N, 3) in the world frame when ``T_world_cam`` is
-    given (camera frame otherwise), and the flat indices into the *full-resolution* image of each point.
-    ``stride`` sub-samples rows and columns.
+    given (camera frame otherwise), and the flat indices into the *full-resolution* image of each point
+    (so ``depth_m.ravel()[pixel_index]`` is each point's camera depth). ``stride`` sub-samples rows and
+    columns.
     """
     depth = np.asarray(depth_m, dtype=np.float32)
     if depth.shape != (intr.height_px, intr.width_px):
         raise ValueError(f"depth shape {depth.shape} != intrinsics {(intr.height_px, intr.width_px)}")
-    rows = np.arange(0, intr.height_px, stride)
-    cols = np.arange(0, intr.width_px, stride)
-    d = depth[np.ix_(rows, cols)]
+    d = depth[::stride, ::stride]
     valid = np.isfinite(d) & (d > 0)
     rr, cc = np.nonzero(valid)
-    z = d[rr, cc].astype(np.float64)
-    u = cols[cc].astype(np.float64)
-    v = rows[rr].astype(np.float64)
-    pts = np.stack(((u - intr.cx_px) * z / intr.fx_px, (v - intr.cy_px) * z / intr.fy_px, z), axis=1)
-    if T_world_cam is not None:
-        T = np.asarray(T_world_cam, dtype=np.float64)
-        pts = pts @ T[:3, :3].T + T[:3, 3]
-    return pts, rows[rr] * intr.width_px + cols[cc]
+    rows, cols = rr * stride, cc * stride
+    pts = pixels_to_world(rows, cols, d[rr, cc], intr, T_world_cam)
+    return pts, rows * intr.width_px + cols
 
 
 def project(points_world: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World points (N, 3) to pixel coordinates (N, 2) ``(u, v)`` and camera depth (N,) in metres."""
     T = np.asarray(T_world_cam, dtype=np.float64)
-    pc = (np.asarray(points_world, dtype=np.float64) - T[:3, 3]) @ T[:3, :3]
+    pc = transform_points(np.asarray(points_world, dtype=np.float64), np.linalg.inv(T))
     z = pc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         u = intr.fx_px * pc[:, 0] / z + intr.cx_px

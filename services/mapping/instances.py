@@ -27,9 +27,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from services.common.geometry import Intrinsics
+from services.common.geometry import Intrinsics, pixels_to_world
 from services.common.messages import InstanceSummary, Verdict
-from services.mapping.projection import pixels_to_world
 
 _BITS = 21
 _OFF = 1 << (_BITS - 1)

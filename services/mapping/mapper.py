@@ -16,13 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.common.codec import CodecError, depth_from_wire
-from services.common.geometry import GridSpec, Intrinsics
+from services.common.geometry import GridSpec, Intrinsics, backproject
 from services.common.messages import Detections, Frame, Frontier, MapState, Pose2D, Room
 from services.mapping.frontiers import find_frontiers
 from services.mapping.grid import MapGrid, Window, area_m2, grid_info, sub_spec
 from services.mapping.instances import InstanceMap, observe
 from services.mapping.obstacles import ObstacleMap
-from services.mapping.projection import backproject_fast
 from services.mapping.rooms import RoomSegmentation, segment_rooms
 from services.mapping.settings import MapParams
 from services.mapping.value_map import ValueMap, view_confidence
@@ -74,7 +73,8 @@ def prepare_frame(frame: Frame, arrays: dict[str, np.ndarray], params: MapParams
     # Out-of-range returns are sensor garbage: treat them as no return.
     d = np.where((depth_m >= cam.depth_min_m * 0.999) & (depth_m <= cam.depth_max_m * 1.001), depth_m, 0.0)
     stride = min(params.depth_stride_px, params.wall_stride_px)
-    pts, pix, z = backproject_fast(d, intr, T, stride=stride)
+    pts, pix = backproject(d, intr, T, stride=stride)
+    z = d.ravel()[pix].astype(np.float64)
     return FrameData(frame, d.astype(np.float32), intr, T, pts, pix, z, stride)
 
 
