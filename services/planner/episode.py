@@ -33,6 +33,7 @@ class EpisodeConfig:
     approach_search_m: float = 2.5     # look this far around a target's centre for a reachable stop cell
     stop_slack_m: float = 0.15         # stop once this close to the best reachable stop cell
     frontier_snap_m: float = 0.8       # a frontier is reachable if a reachable cell is this close
+    approach_stall_steps: int = 30     # stop at a verified target after this many steps without progress
 
 
 def goal_for_mode(parsed: ParsedGoal, options: PlannerOptions) -> ParsedGoal:
@@ -75,6 +76,7 @@ class EpisodeRunner:
         self.vqa_failures = 0
         self.last_decision: Decision | None = None
         self._predicted_at: tuple[int, int] | None = None
+        self._approach_best: dict[int, tuple[float, int]] = {}
 
     # ---- helpers -----------------------------------------------------------------------------------
     def rejections(self) -> list[Rejection]:
@@ -219,6 +221,18 @@ class EpisodeRunner:
             turn = turn_towards(x, y, yaw, cx, cy, self.cfg.motion)
             return Decision(turn or ActionType.TURN_LEFT, state,
                             f"waiting for better views of {inst.category} #{inst.id}", inst.id)
+        if stop:
+            # Progress towards a verified target: stop once no step has brought the agent closer for a
+            # while (the map's free space and the robot's reach disagree near cluttered furniture).
+            key = inst.id
+            if self._approach_best.get(key, (math.inf, 0))[0] - d_agent > 0.1:
+                self._approach_best[key] = (d_agent, self.steps)
+            best_d, since = self._approach_best[key]
+            if self.steps - since >= self.cfg.approach_stall_steps:
+                return Decision(ActionType.STOP, EpisodeState.STOPPED,
+                                f"closest reachable point to verified {inst.category} #{inst.id} "
+                                f"({d_agent:.2f} m from its centre; no progress in "
+                                f"{self.cfg.approach_stall_steps} steps)", inst.id)
         path = field_.path_to(sx, sy)
         if path is None:
             return None
