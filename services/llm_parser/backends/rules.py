@@ -342,6 +342,12 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
                 break
         if hit is None and words[i].pos in ("NOUN", "PROPN") and _maybe_object(words[i]):
             hit = Mention(i, i + 1, words[i].lower, words[i].lemma, "weak")
+        # "a cabinet of light wood", "dark oak": a tone before a material is not the object "light".
+        if hit is not None and hit.end - hit.start == 1 and words[i].lower in lx.COLOR_MODIFIERS \
+                and i + 1 < n and words[i + 1].lemma in lx.MATERIALS:
+            hit = None
+            i += 1
+            continue
         if hit is not None:
             if hit.kind != "blocked":
                 out.append(hit)
@@ -379,20 +385,20 @@ def _relation_phrases(words: list[Word], blocked: set[int]) -> list[RelPhrase]:
         if i in blocked:
             i += 1
             continue
-        hit = None
-        for size in range(min(_MAX_REL, n - i), 0, -1):
-            key = tuple(w.lower for w in words[i:i + size])
-            if key in _REL and not any(k in blocked for k in range(i, i + size)):
-                hit = (size, *_REL[key])
-                break
         # "to its left", "on its right side", "in its front"
-        if hit is None and i + 2 < n and words[i].lower in ("to", "on", "at", "in") \
+        if i + 2 < n and words[i].lower in ("to", "on", "at", "in") \
                 and words[i + 1].lower in ("its", "their") and words[i + 2].lower in _POSSESSIVE_SIDE:
             size = 3 + (1 if i + 3 < n and words[i + 3].lower in ("side", "hand") else 0)
             out.append(RelPhrase(i, i + size, _POSSESSIVE_SIDE[words[i + 2].lower], False,
                                  objects=[Mention(i + 1, i + 2, words[i + 1].lower, None, "pronoun")]))
             i += size
             continue
+        hit = None
+        for size in range(min(_MAX_REL, n - i), 0, -1):
+            key = tuple(w.lower for w in words[i:i + size])
+            if key in _REL and not any(k in blocked for k in range(i, i + size)):
+                hit = (size, *_REL[key])
+                break
         if hit is None:
             i += 1
             continue
@@ -574,8 +580,9 @@ class _Resolver:
             return None
         return None
 
-    def subjects(self, start: int, end_of_phrase: int) -> list[Mention]:
-        """Mentions a phrase at [start, end_of_phrase) is predicated of (empty: none found)."""
+    def subjects(self, start: int, end_of_phrase: int, climb: bool = True) -> list[Mention]:
+        """Mentions a phrase at [start, end_of_phrase) is predicated of (empty: none found).
+        ``climb=False``: stay on the nearest noun (image positions: "X in the center of the image")."""
         words = self.words
         lo, hi = self.sentence_bounds(start)
         k = start - 1
@@ -606,7 +613,7 @@ class _Resolver:
                 # After "between A and B", or a verb ("X sits on A beside B"), a further phrase belongs
                 # to the same subject; otherwise it attaches to the nearest noun ("the lamp on the
                 # nightstand next to the bed": the nightstand is next to the bed).
-                if r_prev is not None and (r_prev.rtype == "between" or self._verbal(r_prev, lo)):
+                if climb and r_prev is not None and (r_prev.rtype == "between" or self._verbal(r_prev, lo)):
                     return self.subjects(r_prev.start, r_prev.end)
                 return self._with_coordinated(m, lo)
             if w.lower in RELATIVE:
@@ -663,6 +670,7 @@ class _Resolver:
 # Attributes
 
 
+_COLOR_NOUNS = frozenset({"color", "colour", "tone", "finish", "hue", "paint"})
 _PREDICATIVE_SKIP = frozenset({"is", "are", "was", "were", "be", "being", "been", "'s", "looks", "look", "appears",
                                "appear", "seems", "seem", "painted", "colored", "coloured", "finished",
                                "upholstered", "done", "mostly", "mainly", "primarily", "predominantly",
@@ -687,15 +695,18 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
                 break
             k += 1
             continue
-        if w.lemma in lx.PATTERN_NOUNS and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
-            # "a rug with red and blue patterns": the pattern's colours belong to the owner of "with".
+        if w.lemma in lx.PATTERN_NOUNS:
+            # "a rug with red and blue patterns", "a table with a dark brown finish": the colours belong
+            # to the owner of "with"/"has".
             b = start - 1
             while b >= 0 and words[b].lower in DETERMINERS - {"of"}:
                 b -= 1
             if b >= 0 and words[b].lower in WITH_MARKERS:
                 lo, _ = res.sentence_bounds(start)
                 return res.owner_of_marker(b, lo)
-            return None
+            if w.lemma not in _COLOR_NOUNS:
+                return None
+            break  # "it is a dark red colour": predicative, below
         if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
             return None  # it colours some other, unlisted thing ("a red cushion", "a white shade")
         break
@@ -892,6 +903,15 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
             subjects = [Mention(r.start, r.start, "it", None, "pronoun")]
         for subj in subjects:
             for obj in objects:
+                # "a lamp with a curved arm that arches over the sofa": an unknown part's relation is
+                # its owner's (but "a fridge with magnets on it" keeps the magnets).
+                if subj.kind == "weak" and res._after_with(subj, lo) and not obj.is_pronoun:
+                    k = subj.start - 1
+                    while k >= lo and words_lower(a, k) not in WITH_MARKERS:
+                        k -= 1
+                    owner_s = res.owner_of_marker(k, lo) if k >= lo else None
+                    if owner_s is not None:
+                        subj = owner_s
                 # "a table with a vase on it": "it" is the owner of "with", not the target.
                 obj_owner = owner if (obj.is_pronoun and owner is not None and owner is not subj) else None
                 s_lab, o_lab = label(subj), label(obj, obj_owner)
@@ -911,7 +931,7 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
     placed: list[tuple[str, dict[str, str]]] = []
     for f in a.frames:
         lo, hi = res.sentence_bounds(f.start)
-        subjects = res.subjects(f.start, f.end) or [Mention(f.start, f.start, "it", None, "pronoun")]
+        subjects = res.subjects(f.start, f.end, climb=False) or [Mention(f.start, f.start, "it", None, "pronoun")]
         for subj in subjects:
             lab = label(subj)
             if lab is not None:
@@ -943,6 +963,10 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         elif verdict == "added":
             relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
     return context, relations[:32]
+
+
+def words_lower(a: Analysis, k: int) -> str:
+    return a.words[k].lower
 
 
 def _frame_relations(placed: list[tuple[str, dict[str, str]]], target: str) -> list[tuple[str, str, str]]:
