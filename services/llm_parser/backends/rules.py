@@ -75,7 +75,7 @@ _add("near", "next to", "beside", "besides", "by", "near", "nearby", "near to", 
      "at the foot of", "at the end of", "at the head of", "at the bottom of", "across from", "opposite",
      "opposite to", "opposite of", "facing", "at the edge of", "on either side", "on both sides",
      "on each side", "on both sides", "on either side", "right by", "neighboring", "neighbouring", "not far from",
-     "a few steps from", "within reach of", "to the side of", "next door to")
+     "a few steps from", "within reach of", "to the side of", "next door to", "flank", "flanks", "flanking")
 _add("near", "flanked by", "surrounded by", "accompanied by", "framed by", passive=True)
 for _side in ("left", "right"):
     _add(_side, f"to the {_side} of", f"{_side} of", f"on the {_side} of", f"on the {_side} side of",
@@ -895,8 +895,10 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         subjects = res.subjects(r.start, max([r.end] + [o.end for o in r.objects]))
         owner = res.with_owner(r.start, lo)
         objects = list(r.objects)
-        if not objects and r.elliptic and owner is not None:
-            objects = [owner]
+        if not objects and r.elliptic:
+            # "a dresser with a mirror on top" -> the dresser; "there is a nightstand on each side" ->
+            # the target, which the whole description is about.
+            objects = [owner] if owner is not None else [Mention(r.start, r.start, "it", None, "pronoun")]
         if not objects:
             continue
         if not subjects:

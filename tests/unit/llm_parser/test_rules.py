@@ -150,3 +150,24 @@ def test_fast_after_load() -> None:
     # Speed is measured by `contextnav bench parser`; this only guards against an accidental
     # order-of-magnitude regression (e.g. reloading spaCy per call) on a loaded, shared CI machine.
     assert per_ms < 100, per_ms
+
+
+def test_descriptive_caption_phrasings() -> None:
+    g = parse("The object is a rectangular, wooden table with a dark brown finish. It is located in the dining "
+              "room, surrounded by six chairs, under a chandelier.", "table")
+    assert (g.intrinsic.color, g.intrinsic.shape) == ("dark brown", "rectangular")
+    assert rels(g) == {("table", "chair", "near"), ("chandelier", "table", "below")}
+    g = parse("A tall cabinet of light wood. To its right there's a refrigerator, and a microwave sits on top of it.",
+              "cabinet")
+    assert set(g.context) == {"cabinet", "refrigerator", "microwave"}
+    assert rels(g) == {("cabinet", "refrigerator", "right"), ("cabinet", "microwave", "above")}
+    g = parse("A black floor lamp with a curved arm that arches over the grey sectional.", "lamp")
+    assert rels(g) == {("sofa", "lamp", "above")} and "arm" not in g.context
+    g = parse("The bed is next to a window. There is a nightstand on each side. Two lamps flank it.", "bed")
+    assert rels(g) == {("window", "bed", "near"), ("bed", "nightstand", "near"), ("bed", "lamp", "near")}
+
+
+def test_image_positions_attach_to_the_nearest_noun() -> None:
+    g = parse("The plant in the lower left corner of the image is placed beside an armchair in the center of "
+              "the image.", "plant")
+    assert rels(g) == {("armchair", "plant", "near"), ("armchair", "plant", "left")}
