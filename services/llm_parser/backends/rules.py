@@ -707,6 +707,9 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
             if w.lemma not in _COLOR_NOUNS:
                 return None
             break  # "it is a dark red colour": predicative, below
+        if w.pos in ("NOUN", "PROPN") and k + 1 in res.start_at:  # noun modifier: "black flat-screen tv"
+            k += 1
+            continue
         if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
             return None  # it colours some other, unlisted thing ("a red cushion", "a white shade")
         break
