@@ -28,9 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _goal(obj: dict, where: str):
-    from services.llm_parser.goal_text import GoalText, GoalTextError
-
     from contextnav.cli import CliError
+    from services.llm_parser.goal_text import GoalText, GoalTextError
 
     allowed = {"text", "target", "intrinsic_text", "extrinsic_text", "backend"}
     extra = set(obj) - allowed - {"id", "expected"}
@@ -44,10 +43,9 @@ def _goal(obj: dict, where: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    from contextnav.cli import CliError
     from services.llm_parser.goal_text import GoalTextError
     from services.llm_parser.parser import GoalParser
-
-    from contextnav.cli import CliError
 
     parser = GoalParser()
 

@@ -12,9 +12,9 @@ Expectation rows (JSONL): ``{"id", "target", "text" | "intrinsic_text"/"extrinsi
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 from services.common.messages import ParsedGoal
 

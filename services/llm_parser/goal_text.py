@@ -44,7 +44,7 @@ class GoalText:
 
     @classmethod
     def build(cls, text: str | None = None, target: str | None = None, intrinsic_text: str | None = None,
-              extrinsic_text: str | None = None) -> "GoalText":
+              extrinsic_text: str | None = None) -> GoalText:
         """Validate and assemble. With only ``text``, it serves as both parts (CoIN-Bench); with
         ``intrinsic_text``/``extrinsic_text`` those parts are used as given (InstanceNav)."""
         text = _clean("text", text)

@@ -16,6 +16,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+
+def _words(block: str) -> list[str]:
+    """A whitespace-separated word block (keeps long word lists readable)."""
+    return block.split()
+
+
 # canonical label -> other surface forms (synonyms, spelling variants, common multi-word names).
 CATEGORIES: dict[str, tuple[str, ...]] = {
     # seating
@@ -229,7 +235,7 @@ PARENTS: dict[str, str] = {
     "ottoman": "stool", "bean bag": "chair", "kitchen cabinet": "cabinet",
 }
 
-COLORS: frozenset[str] = frozenset("""
+COLORS: frozenset[str] = frozenset(_words("""
 red orange yellow green blue purple violet pink brown black white gray grey beige tan cream ivory
 navy teal turquoise maroon burgundy gold golden silver magenta cyan lavender olive khaki charcoal
 crimson scarlet mustard peach coral mint aqua indigo taupe bronze copper lilac mauve rust salmon
@@ -237,38 +243,38 @@ amber emerald fuchsia plum ochre sepia ebony chartreuse periwinkle cerulean azur
 off-white multicolored multicolor multi-colored multi-color colorful colourful rainbow
 reddish orangish orangey yellowish greenish bluish blueish purplish pinkish brownish blackish
 whitish grayish greyish beigeish
-""".split())
+"""))
 
 # Words that qualify a colour ("dark brown", "pale blue", "navy blue", "hot pink").
-COLOR_MODIFIERS: frozenset[str] = frozenset("""
+COLOR_MODIFIERS: frozenset[str] = frozenset(_words("""
 dark light pale bright deep pastel royal baby sky hot forest dusty muted soft vivid neon dull rich
 warm cool matte glossy metallic jet pure snow off medium faded vibrant powder lime sea midnight
-""".split())
+"""))
 
 # Nouns after a colour that describe a pattern of the object rather than another object
 # ("blue with white accents", "red and white stripes").
-PATTERN_NOUNS: frozenset[str] = frozenset("""
+PATTERN_NOUNS: frozenset[str] = frozenset(_words("""
 accent trim stripe strip pattern detail detailing highlight dot spot polka border edging print
 tone hue finish color colour paint marking
-""".split())
+"""))
 
-SHAPES: frozenset[str] = frozenset("""
+SHAPES: frozenset[str] = frozenset(_words("""
 round square rectangular oval circular triangular curved cylindrical hexagonal octagonal spherical
 cubic oblong arched semicircular conical pentagonal elliptical rounded angular boxy rectangle circle
-""".split())
+"""))
 # "l-shaped", "u-shaped", "heart-shaped": any "-shaped" word is a shape too (see is_shape_word).
 
-MATERIALS: frozenset[str] = frozenset("""
+MATERIALS: frozenset[str] = frozenset(_words("""
 wooden wood oak pine walnut maple mahogany teak cherry birch bamboo rattan wicker metal metallic
 steel iron aluminum aluminium chrome brass glass marble granite stone concrete ceramic porcelain
 leather suede fabric cloth cotton linen velvet wool woolen plastic acrylic vinyl cane plywood
 upholstered tufted stainless wrought lacquered tiled brick
-""".split())
+"""))
 
 # Head nouns that are never context objects: directions, regions, parts, rooms as places,
 # surfaces of the room itself (walls, floor and ceiling are everywhere, so they disambiguate nothing
 # and the instance map does not hold them), people and abstract words.
-NON_OBJECTS: frozenset[str] = frozenset("""
+NON_OBJECTS: frozenset[str] = frozenset(_words("""
 left right front back behind top bottom side middle center centre corner edge end area region part
 portion half space spot place position direction view image scene shot foreground
 background distance way target goal near far room bedroom bathroom kitchen livingroom hallway hall corridor
@@ -278,7 +284,7 @@ wallpaper tile thing stuff item object one something anything color colour shape
 material texture size pattern piece set pair couple lot bunch number row group person man woman
 people child kid boy girl someone light's daylight sunlight shadow glow reflection surface level
 upstairs downstairs inside outside interior exterior
-""".split())
+"""))
 
 # Multi-word places that contain object words ("living room", "dining room") and must not match.
 NON_OBJECT_PHRASES: tuple[str, ...] = (

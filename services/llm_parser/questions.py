@@ -23,7 +23,7 @@ _SHAPE_TEMPLATES = (
 
 def _shape_phrase(v: str) -> str:
     # "l-shaped" reads badly in "a l-shaped shape": use the bare letter/word form for that template.
-    return v[: -len("-shaped")] if v.endswith("-shaped") else v
+    return v.removesuffix("-shaped")
 
 
 def template_questions(target: str, intrinsic: Intrinsic) -> list[AttributeQuestion]:

@@ -18,18 +18,26 @@ import re
 import threading
 import time
 from collections import OrderedDict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import httpx
 
-from services.common.messages import AttributeQuestion, AttributeType, Intrinsic, ParsedGoal, Relation, RelationType
+from services.common.messages import (
+    AttributeQuestion,
+    AttributeType,
+    Intrinsic,
+    ParsedGoal,
+    Relation,
+    RelationType,
+)
 from services.llm_parser import lexicon as lx
 from services.llm_parser import prompts as P
 from services.llm_parser.backends.rules import RulesParser, analyse
 from services.llm_parser.goal_text import GoalText
 from services.llm_parser.nlp import noun_chunks
-from services.llm_parser.relation_set import RelationSet
 from services.llm_parser.questions import question_is_valid, template_questions
+from services.llm_parser.relation_set import RelationSet
 from services.llm_parser.settings import Settings
 
 NAME = "llm"
@@ -47,7 +55,7 @@ class ReplyError(ValueError):
 def extract_json(text: str) -> Any:
     """Parse a model reply as JSON, repairing the usual wrappers (code fences, prose around it)."""
     t = text.strip()
-    fence = re.search(r"```(?:json)?\s*(.*?)```", t, re.S)
+    fence = re.search(r"```(?:json)?\s*(.*?)```", t, re.DOTALL)
     if fence:
         t = fence.group(1).strip()
     try:

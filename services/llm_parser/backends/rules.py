@@ -41,8 +41,7 @@ FRONTED_FILLER = frozenset({",", "there", "is", "are", "'s", "was", "were", "sit
                             "we", "one", "find", "will", "'ll", "may", "might", "notice", "spot", "placed",
                             "a", "an", "the", "some", "two", "three", "several", "another", "also", "stood",
                             "hung", "located", "positioned", "situated", "sitting", "standing", "hanging",
-                            "resting", "lying", "be", "should", "appears", "appear", "lies", "rests", "sits", "stands",
-                            "hangs", "lie", "rest", "faces", "face", "leans", "lean"})
+                            "resting", "lying", "be", "should", "appears", "appear", "faces", "face", "leans", "lean"})
 DETERMINERS = frozenset({"a", "an", "the", "this", "that", "these", "those", "some", "two", "three", "four",
                          "five", "several", "many", "few", "another", "other", "each", "both", "either",
                          "one", "its", "his", "her", "their", "my", "your", "our", "any", "all", "pair",
@@ -894,7 +893,7 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         return k
 
     for r in a.relations:
-        lo, hi = res.sentence_bounds(r.start)
+        lo, _ = res.sentence_bounds(r.start)
         subjects = res.subjects(r.start, max([r.end] + [o.end for o in r.objects]))
         owner = res.with_owner(r.start, lo)
         objects = list(r.objects)
@@ -935,7 +934,6 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
     # Frame-relative positions: pairwise relations between objects placed in different image regions.
     placed: list[tuple[str, dict[str, str]]] = []
     for f in a.frames:
-        lo, hi = res.sentence_bounds(f.start)
         subjects = res.subjects(f.start, f.end, climb=False) or [Mention(f.start, f.start, "it", None, "pronoun")]
         for subj in subjects:
             lab = label(subj)

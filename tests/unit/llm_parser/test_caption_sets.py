@@ -64,7 +64,7 @@ def test_sim_captions_parse_back_to_ground_truth() -> None:
                 goal = GoalText.build(text=ep.instruction, target=ep.target_name)
             got = P.parse(goal)
 
-            def cat(x: str) -> str:
+            def cat(x: str, ep=ep) -> str:
                 return ep.target_category if x == ep.target_name else x
 
             def key(ref: str, tgt: str, rtype: str) -> tuple[str, str, str]:
