@@ -76,6 +76,14 @@ class CostMap:
         self.free = free_c
         self.obstacle = obst_c
         self.fine_nav = nav
+        if blocked_xy:
+            # Where a forward really failed counts as blocked on the fine grid too, or the straight-move
+            # check would keep sending the robot into the same spot.
+            self.fine_nav = nav.copy()
+            fine_block = np.zeros_like(nav)
+            self._stamp_on(fine_block, grid, np.asarray(blocked_xy, dtype=np.float64).reshape(-1, 2),
+                           cfg.blocked_radius_m)
+            self.fine_nav &= ~fine_block
         m = int(round(cfg.fine_margin_m / grid.cell_m))
         # A navigable grid from a mapper may be a cell more generous than the body's true clearance.
         self.fine_safe = ndimage.binary_erosion(nav, iterations=m, border_value=0) if m > 0 else nav
@@ -100,14 +108,18 @@ class CostMap:
         return blocks.mean(axis=(1, 3)) if how == "mean" else blocks.max(axis=(1, 3)) > 0
 
     def _stamp(self, mask: np.ndarray, pts_xy: np.ndarray, radius_m: float) -> None:
-        n = int(math.ceil(radius_m / self.grid.cell_m))
-        i, j = self.grid.to_cell(pts_xy[:, 0], pts_xy[:, 1])
+        self._stamp_on(mask, self.grid, pts_xy, radius_m)
+
+    @staticmethod
+    def _stamp_on(mask: np.ndarray, grid: GridSpec, pts_xy: np.ndarray, radius_m: float) -> None:
+        n = int(math.ceil(radius_m / grid.cell_m))
+        i, j = grid.to_cell(pts_xy[:, 0], pts_xy[:, 1])
         for di in range(-n, n + 1):
             for dj in range(-n, n + 1):
-                if (di * di + dj * dj) * self.grid.cell_m ** 2 > radius_m ** 2 + 1e-9:
+                if (di * di + dj * dj) * grid.cell_m ** 2 > radius_m ** 2 + 1e-9:
                     continue
                 ii, jj = i + di, j + dj
-                ok = self.grid.inside(ii, jj)
+                ok = grid.inside(ii, jj)
                 mask[ii[ok], jj[ok]] = True
 
     def cell(self, x_m: float, y_m: float) -> tuple[int, int]:

@@ -143,3 +143,12 @@ def test_action_turns_towards_the_waypoint() -> None:
     assert action_towards(0, 0, 0.0, 0, 1, None) is ActionType.TURN_LEFT
     assert action_towards(0, 0, 0.0, 0, -1, None) is ActionType.TURN_RIGHT
     assert action_towards(0, 0, math.pi, 1, 0.01, None) in (ActionType.TURN_LEFT, ActionType.TURN_RIGHT)
+
+
+def test_blocked_points_close_the_fine_grid_too() -> None:
+    grid = GridSpec(0.0, 0.0, CELL, 40, 40)
+    nav = np.ones(grid.shape, bool)
+    assert CostMap(nav, grid).segment_free(1.0, 1.0, 1.25, 1.0)
+    cm = CostMap(nav, grid, blocked_xy=[(1.2, 1.0)])
+    assert not cm.segment_free(1.0, 1.0, 1.25, 1.0)
+    assert not cm.is_traversable(1.2, 1.0) and cm.is_traversable(1.0, 1.6)
