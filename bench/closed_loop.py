@@ -51,6 +51,15 @@ def config_tag(split: str, seed: int, mode: str, ablations: Iterable[str]) -> st
     return f"{split}|seed={seed}|{mode}|{abl}"
 
 
+def robot_for(tag: str) -> str:
+    """A robot namespace per configuration. The services reset a robot's maps when its episode id
+    changes; running the same episode again on the same robot (another mode right after) would look
+    like a replay of old steps to them, so each configuration drives its own robot."""
+    import hashlib
+
+    return "run-" + hashlib.sha1(tag.encode()).hexdigest()[:8]
+
+
 def read_results(path: Path) -> list[dict[str, Any]]:
     """Every complete line of a results file (a torn last line from a crash is ignored)."""
     if not path.exists():
@@ -203,6 +212,8 @@ def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Pat
     """Run (or resume) ``n`` episodes of ``split``; returns the summary of this configuration's rows."""
     options = options_for(mode, ablations)
     tag = config_tag(split, seed, mode, ablations)
+    if robot == "auto":
+        robot = robot_for(tag)
     done = {r["episode_id"] for r in read_results(out) if r.get("config") == tag}
     runner = EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=log)
     errors: list[str] = []

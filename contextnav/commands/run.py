@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(repeat or comma-separate)")
     p.add_argument("--out", required=True, help="results file (JSON lines, appended)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--robot", default="r0")
+    p.add_argument("--robot", default="auto", help="robot namespace (default: one per configuration, so that "
+                                                    "modes can follow each other on one stack)")
     p.add_argument("--run-dir", default="run", help="where a stack started here keeps logs (default ./run)")
     p.add_argument("--port-offset", type=int, default=0, help="add this to every default port")
     p.add_argument("--keep-up", action="store_true", help="leave a stack started here running")
