@@ -33,7 +33,8 @@ class EpisodeConfig:
     approach_search_m: float = 2.5     # look this far around a target's centre for a reachable stop cell
     stop_slack_m: float = 0.15         # stop once this close to the best reachable stop cell
     frontier_snap_m: float = 0.8       # a frontier is reachable if a reachable cell is this close
-    approach_stall_steps: int = 30     # stop at a verified target after this many steps without progress
+    approach_stall_steps: int = 40     # stop at a verified target after this many steps without progress
+    approach_stall_stop_m: float = 1.2  # ... if it is at most this far (travel) from the stop cell
 
 
 def goal_for_mode(parsed: ParsedGoal, options: PlannerOptions) -> ParsedGoal:
@@ -209,7 +210,7 @@ class EpisodeRunner:
             near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m)
         if near is None:
             return None     # not reachable through known space yet: keep exploring
-        sx, sy, _ = near
+        sx, sy, travel_m = near
         d_best = math.hypot(sx - cx, sy - cy)
         d_agent = math.hypot(x - cx, y - cy)
         if math.hypot(x - sx, y - sy) <= self.cfg.stop_slack_m + 0.5 * costmap.grid.cell_m or \
@@ -222,17 +223,21 @@ class EpisodeRunner:
             return Decision(turn or ActionType.TURN_LEFT, state,
                             f"waiting for better views of {inst.category} #{inst.id}", inst.id)
         if stop:
-            # Progress towards a verified target: stop once no step has brought the agent closer for a
-            # while (the map's free space and the robot's reach disagree near cluttered furniture).
+            # Progress towards a verified target, in travel distance to the stop cell: when the last
+            # metre does not shrink for a while (the map's free space and the robot's reach disagree
+            # near cluttered furniture), stop where it is.
+            travel = near[2]
             key = inst.id
-            if self._approach_best.get(key, (math.inf, 0))[0] - d_agent > 0.1:
-                self._approach_best[key] = (d_agent, self.steps)
-            best_d, since = self._approach_best[key]
+            if self._approach_best.get(key, (math.inf, 0))[0] - travel > 0.1:
+                self._approach_best[key] = (travel, self.steps)
+            best_t, since = self._approach_best[key]
             if self.steps - since >= self.cfg.approach_stall_steps:
-                return Decision(ActionType.STOP, EpisodeState.STOPPED,
-                                f"closest reachable point to verified {inst.category} #{inst.id} "
-                                f"({d_agent:.2f} m from its centre; no progress in "
-                                f"{self.cfg.approach_stall_steps} steps)", inst.id)
+                if travel <= self.cfg.approach_stall_stop_m:
+                    return Decision(ActionType.STOP, EpisodeState.STOPPED,
+                                    f"closest reachable point to verified {inst.category} #{inst.id} "
+                                    f"({d_agent:.2f} m from its centre; no progress in "
+                                    f"{self.cfg.approach_stall_steps} steps)", inst.id)
+                self._approach_best[key] = (travel, self.steps)   # far away: keep trying
         path = field_.path_to(sx, sy)
         if path is None:
             return None
