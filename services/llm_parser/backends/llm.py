@@ -164,8 +164,9 @@ class _Session:
                 value = check(extract_json(content))
                 self.ok_steps.append(step)
                 return value
-            except ReplyError as exc:
-                last = str(exc)
+            except (ReplyError, ValueError, TypeError, KeyError, AttributeError) as exc:
+                # Any reply a validator cannot digest counts as invalid; it must never fail the parse.
+                last = str(exc) or type(exc).__name__
                 messages = messages + [{"role": "assistant", "content": content[:2000]},
                                        {"role": "user", "content": f"That reply was not usable: {last}. "
                                                                    "Answer again with the JSON object only."}]
@@ -346,7 +347,10 @@ class LLMParser:
         for g in items:
             if not isinstance(g, dict) or not isinstance(g.get("label"), str) or not isinstance(g.get("terms"), list):
                 raise ReplyError("each group needs a string 'label' and a list 'terms'")
-            members = [t for t in g["terms"] if isinstance(t, str) and t in remaining]
+            members: list[str] = []
+            for t in g["terms"]:
+                if isinstance(t, str) and t in remaining and t not in members:
+                    members.append(t)
             if len(members) != len(g["terms"]):
                 warnings.append(f"llm grouping: dropped unknown or repeated terms in '{g['label'][:40]}'")
             if not members:

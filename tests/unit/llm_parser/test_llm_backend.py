@@ -190,3 +190,14 @@ def test_extract_json_repairs_wrappers() -> None:
     assert extract_json('Here: {"a": [1, 2]} hope that helps') == {"a": [1, 2]}
     with pytest.raises(ValueError):
         extract_json("no json here")
+
+
+def test_odd_but_parseable_replies_never_raise() -> None:
+    odd = {"grouping": {"groups": [{"label": "mirror", "terms": ["mirror", "mirror", 3, None]},
+                                   {"label": 5, "terms": "couch"}]},
+           "attributes": {"color": ["white"], "shape": None},
+           "questions": {"questions": [None, {"atype": "size", "q": "big?"}, "Is it white?"]},
+           "relations": {"relations": [None, {"ref": ["x"], "tgt": {}, "rtype": 1}]}}
+    g = make(FakeModel(odd)).parse(goal())
+    assert g.target == "dresser"
+    assert all(r.ref in g.context and r.tgt in g.context for r in g.relations)
