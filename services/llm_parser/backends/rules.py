@@ -871,7 +871,14 @@ def _intrinsic(a: Analysis, target: str) -> Intrinsic:
         owner = _attribute_owner(a, s, e, res)
         if owner is not None and key(owner) == target and shape is None:
             shape = value
-    return Intrinsic(color=color, shape=shape)
+    return Intrinsic(color=_fit(color), shape=_fit(shape))
+
+
+def _fit(value: str | None, limit: int = 64) -> str | None:
+    """Attribute values are at most ``limit`` characters: cut at a word boundary."""
+    if value is None or len(value) <= limit:
+        return value
+    return value[:limit].rsplit(" ", 1)[0].rstrip(" ,")
 
 
 def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tuple[dict[str, list[str]],
