@@ -7,13 +7,17 @@ on ``cnav/{robot}/sim/truth`` (array ``instance_ids`` int32 and the visible obje
 
 HTTP: ``GET /episodes``, ``GET /episodes/{id}``, ``POST /episodes/{id}/start`` (body ``{"robot": ...}``,
 returns the goal text), ``POST /episodes/{id}/frame?robot=`` (publish the current frame again, for a
-runner that subscribed late), ``GET /episodes/{id}/result?robot=``, ``GET /robots``.
+runner that subscribed late), ``GET /episodes/{id}/result?robot=``, ``GET /robots``;
+``POST /episodes/generate`` (``{split, n, seed, name?, success_radius_m?, max_steps?}``: add a generated
+split to the running simulator, so one simulator serves several splits, or one split under other success
+rules) and ``GET /episodes/{id}/trajectory?robot=`` (the walked x, y points of a robot's episode).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -75,6 +79,52 @@ class FrameReply(BaseModel):
     done: bool
 
 
+class GenerateRequest(BaseModel):
+    """Body of ``POST /episodes/generate``: ``n`` seeded episodes of ``split`` added to the simulator."""
+
+    model_config = ConfigDict(extra="forbid")
+    split: str = Field(description="One of the generator's splits (coin-seen, coin-seen-synonyms, coin-unseen, "
+                                   "instancenav)")
+    n: int = Field(ge=1, le=10_000)
+    seed: int = Field(default=0, ge=0)
+    name: str | None = Field(default=None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
+                             description="Split label and episode-id prefix of the added set (default: split); "
+                                         "e.g. 'instancenav-strict' for the same episodes under other rules")
+    success_radius_m: float | None = Field(default=None, gt=0, le=10, description="Override the split's radius")
+    max_steps: int | None = Field(default=None, ge=1, le=100_000, description="Override the split's step limit")
+
+
+class GenerateReply(BaseModel):
+    split: str
+    added: int
+    existing: int
+    success_radius_m: float
+    max_steps: int
+    episode_ids: list[str]
+
+
+class TrajectoryReply(BaseModel):
+    episode_id: str
+    robot: str
+    done: bool
+    points_xy_m: list[list[float]] = Field(description="Agent positions (x, y), m: the start, then after every move")
+
+
+def generated_set(req: GenerateRequest) -> list[Episode]:
+    """The episodes a generate request describes (deterministic; ValueError for an unknown split)."""
+    eps = generate(req.split, req.n, req.seed).episodes
+    name = req.name or req.split
+    out = []
+    for k, e in enumerate(eps):
+        upd: dict[str, Any] = {"split": name, "episode_id": e.episode_id if name == req.split else f"{name}-{k:05d}"}
+        if req.success_radius_m is not None:
+            upd["success_radius_m"] = req.success_radius_m
+        if req.max_steps is not None:
+            upd["max_steps"] = req.max_steps
+        out.append(e.model_copy(update=upd))
+    return out
+
+
 class RobotState(BaseModel):
     robot: str
     episode_id: str
@@ -110,6 +160,8 @@ class SimService:
         self.settings = settings
         self._pubs: dict[tuple[str, str], Publisher] = {}
         self.frames_sent = 0
+        # Walked paths of ended episodes, (episode_id, robot) -> points; bounded, the oldest go first.
+        self.trajectories: OrderedDict[tuple[str, str], list[tuple[float, float]]] = OrderedDict()
         self.actions = bus.subscribe(all_robots("action"), Action, maxsize=1024, drop_oldest=False)
         self.worker = Worker("sim-actions", self._step).start()
 
@@ -167,9 +219,15 @@ class SimService:
         if s is None:
             return
         if s.result is not None:
+            self.keep_trajectory(s)
             self.publish_result(s.result)
         else:
             self.publish_frame(s)
+
+    def keep_trajectory(self, s: RobotSession, keep: int = 4096) -> None:
+        self.trajectories[(s.episode.episode_id, s.robot)] = list(s.trajectory)
+        while len(self.trajectories) > keep:
+            self.trajectories.popitem(last=False)
 
     def close(self) -> None:
         self.worker.stop()
@@ -229,6 +287,44 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         return EpisodeList(total=len(eps), episodes=[
             EpisodeSummary(episode_id=e.episode_id, split=e.split, scene_id=e.scene_id, target=e.target_name,
                            runnable=e.scene_seed is not None) for e in page])
+
+    @app.post("/episodes/generate", response_model=GenerateReply, dependencies=[Depends(require_token)])
+    def generate_split(req: GenerateRequest) -> GenerateReply:
+        if req.split not in SPLITS:
+            raise HTTPException(422, detail=f"split: {req.split!r} is not one of {', '.join(SPLITS)}")
+        try:
+            new = generated_set(req)
+        except ValueError as exc:
+            raise HTTPException(422, detail=f"n: {exc}") from None
+        sim = svc().sim
+        with sim.lock:
+            clash = [e.episode_id for e in new if e.episode_id in sim.episodes and sim.episodes[e.episode_id] != e]
+            if clash:
+                raise HTTPException(409, detail=f"name: episode {clash[0]!r} exists with other content; "
+                                                f"pick another name")
+            fresh = {e.episode_id: e for e in new if e.episode_id not in sim.episodes}
+            # A new dict, swapped in: readers iterating the old one are not disturbed.
+            sim.episodes = {**sim.episodes, **fresh}
+        first = new[0]
+        return GenerateReply(split=first.split, added=len(fresh), existing=len(new) - len(fresh),
+                             success_radius_m=first.success_radius_m, max_steps=first.max_steps,
+                             episode_ids=[e.episode_id for e in new])
+
+    @app.get("/episodes/{episode_id}/trajectory", response_model=TrajectoryReply)
+    def trajectory(episode_id: str, robot: str | None = None) -> TrajectoryReply:
+        episode_or_404(episode_id)
+        r = robot_or_422(robot)
+        service = svc()
+        pts = service.trajectories.get((episode_id, r))
+        done = pts is not None
+        if pts is None:
+            s = service.sim.sessions.get(r)
+            if s is None or s.episode.episode_id != episode_id:
+                raise HTTPException(404, detail=f"robot: {r!r} has not run episode {episode_id!r}")
+            with service.sim.lock:
+                pts, done = list(s.trajectory), s.done
+        return TrajectoryReply(episode_id=episode_id, robot=r, done=done,
+                               points_xy_m=[[round(float(x), 4), round(float(y), 4)] for x, y in pts])
 
     @app.get("/episodes/{episode_id}", response_model=EpisodeSummary)
     def get_episode(episode_id: str) -> EpisodeSummary:
