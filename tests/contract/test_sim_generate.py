@@ -6,6 +6,7 @@ e.g. InstanceNav episodes at 0.25 m / 500 steps); the report draws walked paths 
 
 from __future__ import annotations
 
+import itertools
 import socket
 import time
 
@@ -105,10 +106,8 @@ def test_trajectory_of_a_walked_episode(stack) -> None:
     start_xy = t["points_xy_m"][0]
     assert actions.wait_matched(5.0)
     plan = [ActionType.TURN_LEFT] * 12 + [ActionType.FORWARD] * 6
-    step = 0
-    for a in plan + [ActionType.STOP]:
-        actions.put(Action(episode_id=ep_id, step=step, robot=robot, action=a))
-        step += 1
+    for step, a in enumerate([*plan, ActionType.STOP], start=1):
+        actions.put(Action(episode_id=ep_id, step=step - 1, robot=robot, action=a))
         if a is ActionType.STOP:
             break
         deadline = time.monotonic() + 10.0
@@ -123,7 +122,7 @@ def test_trajectory_of_a_walked_episode(stack) -> None:
     t = client.get(f"/episodes/{ep_id}/trajectory", params={"robot": robot}).json()
     assert t["done"] is True and t["points_xy_m"][0] == start_xy
     pts = t["points_xy_m"]
-    walked = sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(pts, pts[1:]))
+    walked = sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in itertools.pairwise(pts))
     assert walked == pytest.approx(res.msg.path_length_m, abs=1e-3)
     # A new episode on the same robot keeps the ended one's path answerable.
     client.post("/episodes/coin-seen-00001/start", json={"robot": robot})
