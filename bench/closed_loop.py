@@ -208,8 +208,10 @@ class EpisodeRunner:
 
 
 def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Path, ep: Endpoints,
-        robot: str = "r0", log: Callable[[str], None] = print, step_budget_s: float = 2.0) -> dict[str, Any]:
-    """Run (or resume) ``n`` episodes of ``split``; returns the summary of this configuration's rows."""
+        robot: str = "r0", log: Callable[[str], None] = print, step_budget_s: float = 2.0,
+        only: list[str] | None = None) -> dict[str, Any]:
+    """Run (or resume) ``n`` episodes of ``split`` (or just the ``only`` ids among them); returns the
+    summary of this configuration's rows."""
     options = options_for(mode, ablations)
     tag = config_tag(split, seed, mode, ablations)
     if robot == "auto":
@@ -218,7 +220,12 @@ def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Pat
     runner = EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=log)
     errors: list[str] = []
     try:
-        ids = runner.list_episodes(split, n, seed)
+        ids = runner.list_episodes(split, 10_000 if only else n, seed)
+        if only:
+            missing = [e for e in only if e not in ids]
+            if missing:
+                raise RunError(f"episode {missing[0]!r} is not in split {split!r}")
+            ids = [e for e in ids if e in set(only)][:n]
         todo = [e for e in ids if e not in done]
         if done:
             log(f"resuming: {len(ids) - len(todo)} of {len(ids)} episodes already in {out}")

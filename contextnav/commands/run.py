@@ -27,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(repeat or comma-separate)")
     p.add_argument("--out", required=True, help="results file (JSON lines, appended)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--episodes", nargs="+", default=None, metavar="ID", help="run only these episode ids")
     p.add_argument("--robot", default="auto", help="robot namespace (default: one per configuration, so that "
                                                     "modes can follow each other on one stack)")
     p.add_argument("--run-dir", default="run", help="where a stack started here keeps logs (default ./run)")
@@ -86,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
         ep = Endpoints(urls["sim"], urls["planner"], launcher.stack.zenoh_endpoint, os.environ.get("CNAV_API_TOKEN"))
     try:
         summary = run_loop(args.split, args.n, args.seed, args.mode, ablations, Path(args.out), ep,
-                           robot=args.robot, log=say, step_budget_s=args.step_budget)
+                           robot=args.robot, log=say, step_budget_s=args.step_budget,
+                           only=args.episodes)
     except RunError as exc:
         raise CliError(str(exc)) from None
     finally:
