@@ -13,12 +13,15 @@ to ``DIR/results.jsonl`` (one line per episode, fsynced; an interrupted report r
 latency comes from a passive bus subscriber (:mod:`bench.report_probe`); trajectories from the
 simulator's ``GET /episodes/{id}/trajectory``.
 
-Sizes. ``--quick`` (CI): two rows, two episodes each, step limit 60, 160x120 camera. The default: 3
-episodes a split at 320x240 with 2 workers, all 10 configurations. The issue asks for 50 a split in under
-30 minutes; on this 2-core machine the whole loop runs at about 3-6 steps/s (measured; see the report's
-throughput section), i.e. roughly 6,000-10,000 steps in 30 minutes, and 10 configurations x 50
-episodes x ~150-400 steps is 75,000-200,000 steps. So the default is the largest size that fits 30 minutes
-here; ``--n`` raises it on a bigger machine.
+Sizes. ``--quick`` (CI): two rows, two episodes each, step limit 60, 160x120 camera (~1.5 min here).
+The default: 6 episodes per row at 240x180 with 2 workers, all 11 rows (10 configurations), with a
+27-minute budget after which no new episode starts (episodes go episode-major, so every row keeps about
+the same count; the report says how many were left, and the same ``--out`` resumes them). The issue
+suggests 50 episodes a split in under 30 minutes; measured on this 2-core machine (shared, load 6-9) the
+loop runs at ~2.5 steps/s at 640x480 with one robot, ~7 steps/s at 320x240 and ~12 steps/s at 240x180
+with two robots (the simulator's ray casting is the serial bottleneck: ~250, ~75 and ~20 ms a frame), and
+an episode takes ~170-250 steps, so 30 minutes hold ~20,000 steps, i.e. ~80 episodes in all, not 500.
+``--n 50 --budget-min 0`` runs the suggested size where there is the time or the cores.
 """
 
 from __future__ import annotations
@@ -60,6 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                                   "episode is given up")
     p.add_argument("--port-offset", type=int, default=None, help="add this to every default port (default: "
                                                                  "a free block is picked)")
+    p.add_argument("--budget-min", type=float, default=None, help="start no new episode after this many minutes "
+                                                                  f"of running (default {d.budget_min}, quick "
+                                                                  "none; 0 = no limit; the report says how many "
+                                                                  "were left; the same --out resumes them)")
     p.add_argument("--json", action="store_true", help="print report.json's summary as one JSON object")
     p.set_defaults(func=run_all)
 
@@ -79,6 +86,7 @@ class Plan:
     max_steps_cap: int | None
     rows: list  # list[Row]
     out: Path
+    budget_min: float | None = None
 
     @property
     def configs(self) -> list:
@@ -114,8 +122,11 @@ def make_plan(args: argparse.Namespace) -> Plan:
         raise CliError("--trajectories must be >= 0")
     date = _dt.date.today().isoformat()
     out = Path(args.out or f"reports/{date}{'-quick' if args.quick else ''}")
+    budget = args.budget_min if args.budget_min is not None else size.budget_min
+    if budget is not None and budget < 0:
+        raise CliError("--budget-min must be >= 0")
     return Plan(size.name if args.n is None else f"{size.name} (n={n})", n, args.seed, workers, width, height, cap,
-                capped(rows, cap), out)
+                capped(rows, cap), out, budget or None)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -125,8 +136,11 @@ def make_plan(args: argparse.Namespace) -> Plan:
 class Progress:
     """A one-line progress bar with ETA on stderr (a line per update when stderr is not a terminal)."""
 
-    def __init__(self, total: int, stream: Any = None, width: int = 28):
+    def __init__(self, total: int, stream: Any = None, width: int = 28, log_every_s: float = 30.0):
         self.total = max(total, 1)
+        self.log_every_s = log_every_s
+        self._printed_s = -1e9
+        self._done = -1
         self.stream = stream or sys.stderr
         self.width = width
         self.t0 = time.monotonic()
@@ -147,10 +161,12 @@ class Progress:
         if self.tty:
             self.stream.write("\r" + s.ljust(len(self._last)))
             self.stream.flush()
-        elif force or s.split("  elapsed")[0] != self._last.split("  elapsed")[0]:
+        elif force or done != self._done or time.monotonic() - self._printed_s >= self.log_every_s:
+            # Not a terminal (a log file, CI): a line when an episode ends, else every log_every_s.
             self.stream.write(s + "\n")
             self.stream.flush()
-        self._last = s
+            self._printed_s = time.monotonic()
+        self._last, self._done = s, done
 
     def finish(self) -> None:
         if self.tty:
@@ -177,6 +193,7 @@ class Job:
 class RunState:
     done: int = 0
     steps: int = 0
+    skipped: int = 0
     errors: list[str] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -209,7 +226,7 @@ def start_stack(plan: Plan, port_offset: int | None, say: Any):
         ports = {k: v + port_offset for k, v in DEFAULT_PORTS.items()}
     env = {"CNAV_SIM_N": "0", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_RELIABLE_FRAMES": "true",
            "CNAV_SIM_WIDTH_PX": str(plan.width_px), "CNAV_SIM_HEIGHT_PX": str(plan.height_px),
-           "CNAV_PLANNER_VIEWER": "false", "CNAV_MAPPING_MAX_ROBOTS": str(max(16, plan.workers + 2))}
+           "CNAV_PLANNER_VIEWER": "false"}
     launcher = Launcher(plan.out / "stack", zport, ports, extra_env=env, health_timeout_s=180)
     say(f"starting the stack (logs in {launcher.run_dir}/logs)")
     launcher.up(progress=False)
@@ -236,8 +253,9 @@ def add_splits(sim_url: str, plan: Plan, headers: dict[str, str]) -> dict[str, l
 
 
 def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say: Any,
-             step_budget_s: float, probe: Any = None) -> RunState:
-    """Every (configuration, episode) not yet in ``results``, on ``plan.workers`` parallel robots."""
+             step_budget_s: float, probe: Any = None, budget_s: float | None = None) -> RunState:
+    """Every (configuration, episode) not yet in ``results``, on ``plan.workers`` parallel robots; no new
+    episode starts after ``budget_s`` (those left are counted in ``skipped``; a later call resumes them)."""
     import httpx
 
     from bench.closed_loop import (
@@ -253,22 +271,29 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
     done = {(r.get("config"), r.get("episode_id")) for r in read_results(results)}
     jobs: queue.Queue[Job] = queue.Queue()
     total = 0
-    for row in plan.configs:
-        tag = config_tag(row.split, plan.seed, row.mode, list(row.ablations))
-        for eid in ids[row.split]:
-            if (tag, eid) not in done:
-                jobs.put(Job(row, eid))
+    # Episode-major order (episode 0 of every row, then episode 1, ...): if the time budget stops the
+    # run early, every row has about the same number of episodes.
+    for i in range(plan.n):
+        for row in plan.configs:
+            tag = config_tag(row.split, plan.seed, row.mode, list(row.ablations))
+            if i < len(ids[row.split]) and (tag, ids[row.split][i]) not in done:
+                jobs.put(Job(row, ids[row.split][i]))
                 total += 1
     if total < sum(len(ids[r.split]) for r in plan.configs):
         say(f"resuming: {sum(len(ids[r.split]) for r in plan.configs) - total} episodes already in {results}")
     state = RunState()
     write_lock = threading.Lock()
+    deadline = None if not budget_s else time.monotonic() + budget_s
 
     def worker(k: int) -> None:
         runners: dict[str, EpisodeRunner] = {}
         http = httpx.Client(timeout=30.0, headers=ep.headers())
         try:
             while True:
+                if deadline is not None and time.monotonic() >= deadline:
+                    with state.lock:
+                        state.skipped = jobs.qsize()
+                    return
                 try:
                     job = jobs.get_nowait()
                 except queue.Empty:
@@ -385,7 +410,8 @@ def run_all(args: argparse.Namespace) -> int:
         ids = add_splits(ep.sim_url, plan, ep.headers())
         probe = LoopProbe(launcher.stack.zenoh_endpoint)
         t_run = time.monotonic()
-        state = run_jobs(plan, ep, ids, results, say, args.step_budget, probe)
+        budget_s = plan.budget_min * 60.0 if plan.budget_min else None
+        state = run_jobs(plan, ep, ids, results, say, args.step_budget, probe, budget_s)
         run_wall_s = time.monotonic() - t_run
         steps = probe.snapshot()
         meta["load_avg_end"] = machine_info()["load_avg_1_5_15"]
@@ -397,6 +423,7 @@ def run_all(args: argparse.Namespace) -> int:
         launcher.down()
     meta["run"] = {"wall_s": round(run_wall_s, 1), "total_wall_s": round(time.monotonic() - t0, 1),
                    "episodes_run_now": state.done, "steps_run_now": state.steps, "errors": state.errors,
+                   "budget_min": plan.budget_min, "skipped_by_budget": state.skipped,
                    "probe_malformed": probe.malformed}
     say("writing the report")
     report = write_report(plan, ids, results, steps, meta, args.trajectories)

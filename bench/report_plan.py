@@ -63,13 +63,14 @@ class Size:
     workers: int
     rows: tuple[str, ...] = ROW_KEYS
     max_steps: int | None = None       # caps every split's step limit (CI only; the report says so)
+    budget_min: float | None = None    # no new episode starts after this many minutes of running
 
 
 SIZES: dict[str, Size] = {
     # CI: two rows, two very short episodes each, a small camera.
     "quick": Size("quick", n=2, width_px=160, height_px=120, workers=2, rows=("coin-seen", "vlfm"), max_steps=60),
     # The default report; see bench/report.py for how this size was measured to fit 30 minutes here.
-    "default": Size("default", n=3, width_px=320, height_px=240, workers=2),
+    "default": Size("default", n=6, width_px=240, height_px=180, workers=2, budget_min=27.0),
 }
 
 

@@ -229,7 +229,9 @@ def markdown(report: dict[str, Any]) -> str:
                                                  if size.get("max_steps_cap") else ""),
         f"- **Wall time:** {run.get('wall_s')} s of episodes ({run.get('total_wall_s')} s with the stack's start-up); "
         f"{run.get('episodes_run_now')} episodes and {run.get('steps_run_now')} steps run by this invocation"
-        + (f"; **{len(run['errors'])} episodes failed to run**" if run.get("errors") else ""),
+        + (f"; **{len(run['errors'])} episodes failed to run**" if run.get("errors") else "")
+        + (f"; **the {run['budget_min']}-minute budget left {run['skipped_by_budget']} episodes unrun** (rows "
+           f"have fewer episodes; the same command resumes)" if run.get("skipped_by_budget") else ""),
         f"- **Command:** `{m['command']}`", "",
         "## Main table", "",
         ("SR and SPL as habitat defines them; outcomes as counts (distractor: stopped at a same-category "
