@@ -260,7 +260,6 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
 
     from bench.closed_loop import (
         EpisodeRunner,
-        RunError,
         append_result,
         config_tag,
         options_for,
@@ -309,17 +308,21 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
                     runners = {tag: EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=lambda s: None)}
                 try:
                     res = runners[tag].run_one(job.episode_id, options_for(row.mode, row.ablations))
-                except (RunError, httpx.HTTPError) as exc:
+                except Exception as exc:   # noqa: BLE001 - one failed episode must not end the worker
                     with state.lock:
-                        state.errors.append(f"{tag} {job.episode_id}: {exc}")
+                        state.errors.append(f"{tag} {job.episode_id}: {type(exc).__name__}: {exc}")
                         state.done += 1
                     continue
-                tr = http.get(f"{ep.sim_url}/episodes/{job.episode_id}/trajectory", params={"robot": robot})
+                try:
+                    tr = http.get(f"{ep.sim_url}/episodes/{job.episode_id}/trajectory", params={"robot": robot})
+                    points = tr.json()["points_xy_m"] if tr.status_code == 200 else None
+                except (httpx.HTTPError, ValueError, KeyError):
+                    points = None      # the result still counts; only its picture is missing
                 res.update({"config": tag, "split": row.split, "seed": plan.seed, "mode": row.mode,
                             "ablations": sorted(row.ablations),
                             "options": options_for(row.mode, row.ablations).model_dump(mode="json"),
                             "robot": robot, "worker": k,
-                            "trajectory_xy_m": tr.json()["points_xy_m"] if tr.status_code == 200 else None})
+                            "trajectory_xy_m": points})
                 with write_lock:
                     append_result(results, res)
                 with state.lock:
