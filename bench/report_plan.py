@@ -70,7 +70,7 @@ SIZES: dict[str, Size] = {
     # CI: two rows, two very short episodes each, a small camera.
     "quick": Size("quick", n=2, width_px=160, height_px=120, workers=2, rows=("coin-seen", "vlfm"), max_steps=60),
     # The default report; see bench/report.py for how this size was measured to fit 30 minutes here.
-    "default": Size("default", n=6, width_px=240, height_px=180, workers=2, budget_min=27.0),
+    "default": Size("default", n=15, width_px=240, height_px=180, workers=2, budget_min=27.0),
 }
 
 

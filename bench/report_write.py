@@ -271,6 +271,11 @@ def markdown(report: dict[str, Any]) -> str:
         lines += ["(no trajectories recorded)", ""]
     if run.get("errors"):
         lines += ["## Episodes that failed to run", ""] + [f"- {e}" for e in run["errors"]] + [""]
+    if run.get("stalls"):
+        lines += ["## Stalled steps", "", ("A lock-step episode that made no progress for 20 s had its current "
+                  "frame re-sent through the simulator's `POST /episodes/{id}/frame` (a message lost on the bus "
+                  "would otherwise hold it until the runner's deadline); the wall time includes the wait:"), ""]
+        lines += [f"- {e}" for e in run["stalls"]] + [""]
     lines += ["## Files", "", (f"- `{report['results_file']}`: one JSON line per episode (the source of every "
               "number above; `contextnav bench all` with the same `--out` resumes from it)"),
               "- `report.json`: this report as data", ""]
