@@ -230,7 +230,10 @@ def start_stack(plan: Plan, port_offset: int | None, say: Any):
         ports = {k: v + port_offset for k, v in DEFAULT_PORTS.items()}
     env = {"CNAV_SIM_N": "0", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_RELIABLE_FRAMES": "true",
            "CNAV_SIM_WIDTH_PX": str(plan.width_px), "CNAV_SIM_HEIGHT_PX": str(plan.height_px),
-           "CNAV_PLANNER_VIEWER": "false"}
+           "CNAV_PLANNER_VIEWER": "false",
+           # One robot per (configuration, worker), all in rotation: mapping must keep every robot's session
+           # (an evicted session loses its active goal, and that episode stalls).
+           "CNAV_MAPPING_MAX_ROBOTS": str(plan.workers * len(plan.configs) + 2)}
     launcher = Launcher(plan.out / "stack", zport, ports, extra_env=env, health_timeout_s=180)
     say(f"starting the stack (logs in {launcher.run_dir}/logs)")
     launcher.up(progress=False)
