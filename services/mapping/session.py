@@ -36,6 +36,7 @@ class RobotSession:
         self.params = params
         self.pending_steps = pending_steps
         self.episode_id: str | None = None
+        self.last_frame_stamp_s = float("-inf")
         self.goal: ActiveGoal | None = None
         self.mapper: Mapper | None = None
         self.frames: OrderedDict[int, tuple[FrameData, dict[str, float]]] = OrderedDict()
@@ -94,6 +95,16 @@ class RobotSession:
         self.last_seen_s = time.monotonic()
         if frame.robot != self.robot:
             return self._drop("wrong_robot", f"frame names robot {frame.robot}")
+        if frame.step == 0 and frame.stamp_s > self.last_frame_stamp_s and (
+                frame.episode_id in self.finished or (frame.episode_id == self.episode_id and self.geo_step >= 0)):
+            # A fresh first frame of a known episode: the simulator restarted it (the same episode run
+            # again, e.g. for another planner mode). A merely late step-0 frame is older than the newest.
+            if frame.episode_id in self.finished:
+                self.finished.remove(frame.episode_id)
+            if frame.episode_id == self.episode_id:
+                self.episode_id = None
+            self._start(frame.episode_id)
+        self.last_frame_stamp_s = max(self.last_frame_stamp_s, frame.stamp_s)
         if not self._current_or_new(frame.episode_id):
             return self._drop("stale_episode", frame.episode_id)
         if frame.step <= self.geo_step:

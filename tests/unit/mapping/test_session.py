@@ -113,3 +113,25 @@ def test_verify_category_off_treats_all_detections_as_confirmed(views):
         assert bool(insts) == expect_landmarks
         if verify:
             assert len(s.mapper.instances.observations) > 0  # kept apart, not lost
+
+
+def test_restarted_episode_gets_a_fresh_map(views):
+    import time as _time
+
+    s = _session()
+    s.on_goal(_goal("ep"))
+    s.on_frame(*views[0][:2])
+    s.on_detections(*views[0][2:])
+    s.on_frame(*views[1][:2])
+    assert s.geo_step == 1
+    # The same episode started again (a newer step-0 frame): maps reset instead of "late".
+    again = views[0][0].model_copy(update={"stamp_s": _time.time() + 1.0})
+    s.on_frame(again, views[0][1])
+    assert s.episode_id == "ep" and s.geo_step == 0 and s.sem_step == -1 and s.drops["late"] == 0
+    assert len(s.on_detections(*views[0][2:])) == 1
+    # A -> B -> A: the finished episode A may run again too.
+    other = views[1][0].model_copy(update={"episode_id": "ep2", "step": 0, "stamp_s": _time.time() + 2.0})
+    s.on_frame(other, views[1][1])
+    back = views[0][0].model_copy(update={"stamp_s": _time.time() + 3.0})
+    s.on_frame(back, views[0][1])
+    assert s.episode_id == "ep" and s.drops["stale_episode"] == 0
