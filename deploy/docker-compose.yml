@@ -61,6 +61,10 @@ services:
     environment:
       CNAV_LLM_PARSER_HTTP_HOST: 0.0.0.0
       CNAV_LLM_PARSER_HTTP_PORT: "8002"
+      # `rules` needs nothing; `llm` talks to the OpenAI-compatible server of the `llm` profile.
+      CNAV_LLM_PARSER_BACKEND: ${CNAV_LLM_PARSER_BACKEND:-rules}
+      CNAV_LLM_PARSER_LLM_URL: http://llm:8010/v1
+      CNAV_LLM_PARSER_LLM_MODEL: contextnav-llm
     ports:
       - "127.0.0.1:8002:8002"
     healthcheck:
@@ -73,6 +77,16 @@ services:
     environment:
       CNAV_PERCEPTION_HTTP_HOST: 0.0.0.0
       CNAV_PERCEPTION_HTTP_PORT: "8003"
+      # The real models on the GPU; weights live in ./weights (see README, "Deployment").
+      # Set CNAV_PERCEPTION_BACKEND=sim to run the embedded simulator's ground-truth backend instead.
+      CNAV_PERCEPTION_BACKEND: ${CNAV_PERCEPTION_BACKEND:-models}
+      CNAV_PERCEPTION_DEVICE: cuda
+      CNAV_PERCEPTION_DETECTOR_PATH: /weights/grounding-dino
+      CNAV_PERCEPTION_SEGMENTER_PATH: /weights/sam
+      CNAV_PERCEPTION_COCO_PATH: /weights/rt-detr
+      CNAV_PERCEPTION_VLM_PATH: /weights/qwen2.5-vl
+      CNAV_PERCEPTION_GOAL_CLIP_CONFIG: /weights/clip
+      CNAV_PERCEPTION_GOAL_CLIP_WEIGHTS: /weights/goal-clip.pt
     volumes:
       - ./weights:/weights:ro
       - hf-cache:/home/cnav/.cache/huggingface
