@@ -3,8 +3,9 @@
 Order: the Zenoh router first, then sim, parser, perception, mapping, planner; each must answer
 ``GET /health`` with 200 before the next starts. Stopping goes in reverse order, SIGTERM first and
 SIGKILL after a grace period. A detached stack is described by ``RUN_DIR/stack.json`` so that
-``contextnav down`` finds it. While attached (and with ``--restart``), a service that dies is restarted
-with bounded retries and exponential back-off, and the reason is logged.
+``contextnav down`` finds it. While attached (``watch``, in the main thread) or from a background thread
+(``supervise``, for callers such as ``contextnav run`` that do their own work meanwhile), a service that
+dies is restarted with bounded retries and exponential back-off, and the reason is logged.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -124,6 +127,9 @@ class Launcher:
         self.stack = Stack(str(self.run_dir), f"tcp/{LOOPBACK}:{zenoh_port}", launcher_pid=os.getpid())
         self._popen: dict[str, subprocess.Popen] = {}
         self._given_up: set[str] = set()
+        self._halt = threading.Event()            # set by down(): no more restarts
+        self._supervisor: threading.Thread | None = None
+        self._say: Callable[[str], None] = lambda text: print(text, flush=True)
 
     # ---- environment ----------------------------------------------------------------------------
     def env_for(self, name: str) -> dict[str, str]:
@@ -160,6 +166,8 @@ class Launcher:
         url = f"http://{LOOPBACK}:{proc.port}/health"
         last = "no answer"
         while time.monotonic() < deadline:
+            if self._halt.is_set() and self.stack.ready:
+                raise LaunchError(f"{proc.name}: the stack is being stopped")
             popen = self._popen.get(proc.name)
             if popen is not None and popen.poll() is not None:
                 raise LaunchError(f"{proc.name} exited with code {popen.returncode} while starting; "
@@ -221,27 +229,57 @@ class Launcher:
         t_end = None if stop_after_s is None else time.monotonic() + stop_after_s
         try:
             while not stopping["flag"] and (t_end is None or time.monotonic() < t_end):
-                for proc in list(self.stack.procs):
-                    popen = self._popen.get(proc.name)
-                    if popen is None or popen.poll() is None or proc.name in self._given_up:
-                        continue
-                    self.restart(proc, f"exited with code {popen.returncode}")
+                self._check_once()
                 time.sleep(0.2)
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
 
+    def _check_once(self) -> None:
+        """Restart every service that has exited (one pass)."""
+        for proc in list(self.stack.procs):
+            if self._halt.is_set():
+                return
+            popen = self._popen.get(proc.name)
+            if popen is None or popen.poll() is None or proc.name in self._given_up:
+                continue
+            self.restart(proc, f"exited with code {popen.returncode}")
+
+    def supervise(self, say: Callable[[str], None] | None = None, every_s: float = 0.2) -> threading.Thread:
+        """Restart crashed services from a daemon thread until :meth:`down` (no signal handlers, so it
+        works beside a caller's own main loop). ``say`` receives the one-line restart notices."""
+        if self._supervisor is not None and self._supervisor.is_alive():
+            return self._supervisor
+        if say is not None:
+            self._say = say
+
+        def loop() -> None:
+            while not self._halt.wait(every_s):
+                try:
+                    self._check_once()
+                except Exception:    # the supervisor must outlive one failed restart
+                    log.exception("supervisor pass failed")
+
+        self._supervisor = threading.Thread(target=loop, name="launcher-supervisor", daemon=True)
+        self._supervisor.start()
+        return self._supervisor
+
+    def restarts(self) -> dict[str, int]:
+        """Restarts so far per process name."""
+        return {p.name: p.restarts for p in self.stack.procs}
+
     def restart(self, proc: Proc, why: str) -> None:
         if proc.restarts >= self.max_restarts:
             log.error("%s %s; gave up after %d restarts", proc.name, why, proc.restarts)
-            print(f"  {proc.name} {why}; gave up after {proc.restarts} restarts", flush=True)
+            self._say(f"  {proc.name} {why}; gave up after {proc.restarts} restarts")
             self._given_up.add(proc.name)
             return
         delay = min(8.0, 0.5 * 2 ** proc.restarts)
         log.warning("%s %s; restarting in %.1f s (attempt %d/%d)", proc.name, why, delay, proc.restarts + 1,
                     self.max_restarts)
-        print(f"  {proc.name} {why}; restarting (attempt {proc.restarts + 1}/{self.max_restarts})", flush=True)
-        time.sleep(delay)
+        self._say(f"  {proc.name} {why}; restarting (attempt {proc.restarts + 1}/{self.max_restarts})")
+        if self._halt.wait(delay):
+            return
         fresh = self._spawn(proc.name)
         proc.pid, proc.restarts = fresh.pid, proc.restarts + 1
         self.stack.save()
@@ -252,6 +290,10 @@ class Launcher:
 
     # ---- stop -----------------------------------------------------------------------------------
     def down(self, grace_s: float = 5.0) -> list[str]:
+        self._halt.set()
+        sup = self._supervisor
+        if sup is not None and sup.is_alive() and sup is not threading.current_thread():
+            sup.join(timeout=grace_s + 5.0)
         return stop_stack(self.stack, grace_s)
 
 

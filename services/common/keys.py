@@ -98,6 +98,21 @@ def robot_of(key: str) -> str:
     return validate_robot(parts[1])
 
 
+def all_alive(service: str = "*") -> str:
+    """Liveliness pattern of ``service`` (default: every service) over every robot namespace."""
+    if service != "*" and service not in SERVICES:
+        raise ValueError(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
+    return f"{ROOT}/*/alive/{service}"
+
+
+def parse_alive(key: str) -> tuple[str, str]:
+    """``(robot, service)`` of a liveliness key ``cnav/{robot}/alive/{service}``; ValueError otherwise."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != ROOT or parts[2] != "alive" or parts[3] not in SERVICES:
+        raise ValueError(f"key {key!r} is not a {ROOT}/{{robot}}/alive/{{service}} key")
+    return validate_robot(parts[1]), parts[3]
+
+
 # Streams that tolerate loss (congestion control DROP); everything else is BLOCK + reliable.
 _LOSSY_SUFFIXES = ("/frames", "/sim/truth") + tuple(f"/map/{layer}" for layer in MAP_LAYERS)
 

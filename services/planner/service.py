@@ -13,7 +13,11 @@ Bus (one process serves many robots; per-robot state keyed by the ``{robot}`` ke
   (EpisodeStatus, one per step), all reliable;
   consumes ``cnav/*/map/state`` (MapState) and ``cnav/*/sim/episode`` (EpisodeResult: only to close the
   goal's record when a simulator or robot bridge reports the episode's end);
-  queries ``cnav/{robot}/perception/vqa`` for attribute questions.
+  queries ``cnav/{robot}/perception/vqa`` for attribute questions;
+  watches the liveliness tokens ``cnav/*/alive/*``: while a required service (``required_services``,
+  default perception and mapping) is lost, every running goal is ``degraded`` (named in ``GET /status``,
+  ``GET /goals/{id}`` and ``EpisodeStatus.missing_services``) and no action is sent; when it is back the
+  goal resumes (after a mapping restart, on the fresh map with a fresh decision state). docs/reliability.md.
 It never reads ``cnav/{robot}/sim/truth``.
 """
 
@@ -24,9 +28,10 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
-from typing import Any, AsyncIterator
+from typing import Any
 
 import httpx
 from fastapi import Depends, FastAPI, Query
@@ -37,10 +42,26 @@ from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_validator
 from services.common.bus import Bus, BusError, BusSettings, Publisher
 from services.common.codec import CodecError
 from services.common.http import ServiceState, create_app, require_token, serve
-from services.common.keys import Keys, all_robots, robot_of, validate_robot
-from services.common.messages import (Action, ActionType, ActiveGoal, AttributeQuestion, EpisodeResult, EpisodeState,
-                                      EpisodeStatus, InstanceSummary, MapState, ParsedGoal, PlannerOptions, Rejection,
-                                      Verdict, VQAKind, VQAReply, VQARequest, verdict_of_score)
+from services.common.keys import Keys, all_alive, all_robots, parse_alive, robot_of, validate_robot
+from services.common.messages import (
+    Action,
+    ActionType,
+    ActiveGoal,
+    AttributeQuestion,
+    EpisodeResult,
+    EpisodeState,
+    EpisodeStatus,
+    InstanceSummary,
+    MapState,
+    ParsedGoal,
+    PlannerOptions,
+    Rejection,
+    Verdict,
+    VQAKind,
+    VQAReply,
+    VQARequest,
+    verdict_of_score,
+)
 from services.common.runtime import Worker, configure_logging, open_service_bus
 from services.planner.episode import EpisodeRunner, goal_for_mode
 from services.planner.intrinsic import View
@@ -93,7 +114,7 @@ class GoalCreate(BaseModel):
     replace: bool = Field(default=False, description="Replace a goal the robot is running (else 409)")
 
     @model_validator(mode="after")
-    def _need_text(self) -> "GoalCreate":
+    def _need_text(self) -> GoalCreate:
         if self.parsed is None and not (self.text or self.intrinsic_text or self.extrinsic_text):
             raise ValueError("text: give text (or intrinsic_text/extrinsic_text, or parsed)")
         if self.robot is not None:
@@ -128,6 +149,61 @@ class GoalPublic(BaseModel):
     updated_s: float
     vqa_calls: int = 0
     result: dict[str, Any] | None = None
+    missing_services: list[str] = Field(default_factory=list,
+                                        description="Required services lost while the goal is 'degraded'")
+    degraded_s: float = Field(default=0.0, description="Seconds spent degraded so far")
+    map_restarts: int = Field(default=0, description="Times the mapping service came back with an empty map")
+
+
+# --------------------------------------------------------------------------------------------------
+# Liveness of the services a running episode needs
+
+
+class ServiceLiveness:
+    """Which required services are up, from the set of live liveliness keys (plain bookkeeping).
+
+    A service is *lost* once its token, seen since the planner started, has vanished; a service never seen
+    is *unseen*: reported, but not a reason to pause (map states prove their producers exist, and a map
+    source without tokens, such as a test or a replay, must still be served). With ``per_robot`` a robot
+    needs its own ``cnav/{robot}/alive/{service}``; by default any instance of the service counts, since
+    one process serves every robot on the bus.
+    """
+
+    def __init__(self, required: list[str], per_robot: bool = False):
+        self.required = list(required)
+        self.per_robot = per_robot
+        self._alive: set[tuple[str, str]] = set()       # (robot, service) with a live token
+        self._seen: set[tuple[str, str]] = set()        # ... ever seen; robot "*" = any robot
+
+    def update(self, alive_keys: set[str]) -> None:
+        alive = set()
+        for key in alive_keys:
+            try:
+                alive.add(parse_alive(key))
+            except ValueError:
+                continue
+        self._alive = alive
+        self._seen |= alive | {("*", svc) for _, svc in alive}
+
+    def _up(self, robot: str, svc: str) -> bool:
+        if self.per_robot:
+            return (robot, svc) in self._alive
+        return any(s == svc for _, s in self._alive)
+
+    def _was_seen(self, robot: str, svc: str) -> bool:
+        return ((robot, svc) if self.per_robot else ("*", svc)) in self._seen
+
+    def missing(self, robot: str) -> list[str]:
+        """Required services lost for ``robot`` (seen before, no live token now)."""
+        return [svc for svc in self.required if self._was_seen(robot, svc) and not self._up(robot, svc)]
+
+    def snapshot(self) -> dict[str, str]:
+        """``service -> alive | lost | unseen`` of every required service (any robot)."""
+        out = {}
+        for svc in self.required:
+            up = any(s == svc for _, s in self._alive)
+            out[svc] = "alive" if up else ("lost" if ("*", svc) in self._seen else "unseen")
+        return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -154,6 +230,17 @@ class GoalRecord:
     result: EpisodeResult | None = None
     published_s: float = 0.0
     lock: threading.Lock = field(default_factory=threading.Lock)
+    # Degraded mode: what is missing now, what was lost during this spell, the state to go back to, the
+    # newest map state held back meanwhile, and totals.
+    missing: list[str] = field(default_factory=list)
+    lost: set[str] = field(default_factory=set)
+    resume_state: EpisodeState | None = None
+    held: tuple[str, MapState, dict] | None = None
+    degraded_since: float | None = None
+    degraded_s: float = 0.0
+    map_restarts: int = 0
+    needs_goal: bool = False                 # re-announce the goal until a fresh map state arrives
+    earlier_rejections: list[Rejection] = field(default_factory=list)   # from maps before a mapping restart
 
     @property
     def running(self) -> bool:
@@ -172,7 +259,13 @@ class GoalRecord:
                           options=self.options, parsed=self.parsed, text=self.text, created_s=self.created_s,
                           updated_s=self.updated_s,
                           vqa_calls=self.runner.vqa_calls if self.runner else 0,
-                          result=self.result.model_dump(mode="json") if self.result else None)
+                          result=self.result.model_dump(mode="json") if self.result else None,
+                          missing_services=list(self.missing), degraded_s=round(self.current_degraded_s(), 3),
+                          map_restarts=self.map_restarts)
+
+    def current_degraded_s(self) -> float:
+        spell = time.monotonic() - self.degraded_since if self.degraded_since is not None else 0.0
+        return self.degraded_s + spell
 
 
 class GoalConflict(Exception):
@@ -189,13 +282,16 @@ class Planner:
         self.settings = settings
         self.bus = bus
         self.cfg = settings.episode_config()
-        self.goals: "OrderedDict[str, GoalRecord]" = OrderedDict()
+        self.goals: OrderedDict[str, GoalRecord] = OrderedDict()
         self.active: dict[str, GoalRecord] = {}          # robot -> running goal
         self.lock = threading.RLock()
         self._pubs: dict[tuple[str, str], Publisher] = {}
         self.counts: dict[str, int] = {"map_states": 0, "actions": 0, "dropped_no_goal": 0,
                                        "dropped_other_episode": 0, "dropped_late": 0, "vqa": 0,
-                                       "vqa_failed": 0, "results": 0}
+                                       "vqa_failed": 0, "results": 0, "dropped_degraded": 0,
+                                       "degraded_spells": 0, "map_restarts": 0}
+        self.liveness = ServiceLiveness(settings.required_services, settings.liveness_per_robot)
+        self.alive = bus.watch_alive(all_alive())
         self.states = bus.subscribe(all_robots("map/state"), MapState, maxsize=256)
         self.results = bus.subscribe(all_robots("sim/episode"), EpisodeResult, maxsize=64)
         self.worker = Worker("planner-steps", self._work_once)
@@ -227,7 +323,7 @@ class Planner:
         msg = EpisodeStatus(episode_id=rec.episode_id or rec.goal_id, step=step if step is not None else
                             (rec.last_step or 0), robot=rec.robot, goal_id=rec.goal_id, state=rec.state,
                             reason=rec.reason[:1000], candidate_id=rec.candidate.id if rec.candidate else None,
-                            rejections=rec.rejections[-50:])
+                            rejections=rec.rejections[-50:], missing_services=list(rec.missing))
         self._pub(rec.robot, "status").put(msg)
 
     # ---- goals ------------------------------------------------------------------------------------
@@ -280,6 +376,10 @@ class Planner:
         return rec
 
     def _end(self, rec: GoalRecord, state: EpisodeState, reason: str) -> None:
+        if rec.degraded_since is not None:
+            rec.degraded_s += time.monotonic() - rec.degraded_since
+            rec.degraded_since = None
+        rec.missing, rec.held = [], None
         rec.state, rec.reason, rec.updated_s = state, reason, time.time()
         if rec.runner is not None:
             rec.runner.finished = True
@@ -321,14 +421,98 @@ class Planner:
     # ---- the step loop ----------------------------------------------------------------------------
     def _work_once(self) -> None:
         self._drain_results()
-        got = self.states.get(timeout_s=0.1)
+        self._check_liveness()
+        got = self.states.get(timeout_s=0.05)
         if got is None:
             self._republish_idle()
             return
         self.handle_state(got.key, got.msg, got.arrays)
 
-    def handle_state(self, key: str, state: MapState, arrays: dict) -> Action | None:
-        self.counts["map_states"] += 1
+    # ---- degraded mode ----------------------------------------------------------------------------
+    def _check_liveness(self) -> None:
+        """Pause running goals whose required services are lost; resume those whose services are back."""
+        self.liveness.update(self.alive.alive())
+        for rec in list(self.active.values()):
+            if not rec.running or rec.runner is None:
+                continue
+            held = None
+            with rec.lock:
+                if not rec.running:
+                    continue
+                missing = self.liveness.missing(rec.robot)
+                if missing:
+                    self._degrade(rec, missing)
+                elif rec.state is EpisodeState.DEGRADED:
+                    held = self._resume(rec)
+            if held is not None:
+                self.handle_state(*held, held=True)
+
+    def _degrade(self, rec: GoalRecord, missing: list[str]) -> None:
+        """Enter (or update) the degraded state; the caller holds ``rec.lock``."""
+        if rec.state is EpisodeState.DEGRADED and missing == rec.missing:
+            return
+        if rec.state is not EpisodeState.DEGRADED:
+            rec.resume_state = rec.state
+            rec.degraded_since = time.monotonic()
+            self.counts["degraded_spells"] += 1
+            log.warning("goal %s on %s degraded: %s lost", rec.goal_id, rec.robot, ", ".join(missing))
+        rec.lost.update(missing)
+        rec.missing = list(missing)
+        rec.state = EpisodeState.DEGRADED
+        rec.reason = f"degraded: waiting for {', '.join(missing)} (liveliness token lost); no action is sent"
+        rec.updated_s = time.time()
+        try:
+            self.publish_status(rec)
+        except (BusError, CodecError) as exc:
+            log.warning("could not announce degraded goal %s: %s", rec.goal_id, exc)
+
+    def _resume(self, rec: GoalRecord) -> tuple[str, MapState, dict] | None:
+        """Leave the degraded state; returns a held map state to act on now (None: wait for a fresh one).
+        The caller holds ``rec.lock``."""
+        spell = time.monotonic() - rec.degraded_since if rec.degraded_since is not None else 0.0
+        rec.degraded_s += spell
+        rec.degraded_since = None
+        back = sorted(rec.lost)
+        held, rec.held = rec.held, None
+        rec.state = rec.resume_state or EpisodeState.EXPLORING
+        note = ""
+        if "mapping" in rec.lost and rec.runner is not None and rec.parsed is not None:
+            # A restarted mapping service rebuilds its maps from the frames that arrive after it is back:
+            # instance ids, frontiers and rooms of the old map mean nothing on the new one, and a held map
+            # state is of the old map. Start the decision state afresh (a new initial look rebuilds the
+            # context around the robot), keeping the step count and the rejections for the record.
+            old = rec.runner
+            rec.earlier_rejections.extend(old.rejections())
+            fresh = EpisodeRunner(rec.parsed, rec.options, self.cfg)
+            fresh.last_step, fresh.steps = old.last_step, old.steps
+            fresh.vqa_calls, fresh.vqa_failures = old.vqa_calls, old.vqa_failures
+            rec.runner = fresh
+            rec.candidate = None
+            rec.map_restarts += 1
+            self.counts["map_restarts"] += 1
+            rec.state = EpisodeState.EXPLORING
+            held = None
+            note = "; mapping restarted with an empty map: new initial look"
+        # Perception and mapping key their work on the goal, and a restarted process has lost it.
+        rec.needs_goal = bool(rec.lost & {"perception", "mapping"})
+        rec.lost.clear()
+        rec.missing = []
+        rec.reason = f"resumed: {', '.join(back)} back after {spell:.1f} s{note}"
+        rec.updated_s = time.time()
+        log.warning("goal %s on %s resumed: %s back after %.1f s%s", rec.goal_id, rec.robot, ", ".join(back),
+                    spell, note)
+        try:
+            if rec.needs_goal:
+                self.publish_goal(rec, wait=False)
+            self.publish_status(rec)
+        except (BusError, CodecError) as exc:
+            log.warning("could not announce resumed goal %s: %s", rec.goal_id, exc)
+        return held
+
+    def handle_state(self, key: str, state: MapState, arrays: dict, held: bool = False) -> Action | None:
+        """Decide and publish the action for one map state (``held``: a state kept back while degraded)."""
+        if not held:
+            self.counts["map_states"] += 1
         try:
             robot = robot_of(key)
         except ValueError:
@@ -351,6 +535,18 @@ class Planner:
                 self.counts["dropped_late"] += 1
                 DROPPED.labels("late").inc()
                 return None
+            self.liveness.update(self.alive.alive())
+            missing = self.liveness.missing(robot)
+            if missing or rec.state is EpisodeState.DEGRADED:
+                # No action on a map whose producers are gone; the newest state is kept for the resume.
+                if missing:
+                    self._degrade(rec, missing)
+                rec.held = (key, state, arrays)
+                self.counts["dropped_degraded"] += 1
+                DROPPED.labels("degraded").inc()
+                return None
+            if not held:
+                rec.needs_goal = False
             t0 = time.perf_counter()
             dec = runner.decide(state, arrays, self._asker(rec, state.episode_id))
             DECIDE_S.observe(time.perf_counter() - t0)
@@ -358,7 +554,7 @@ class Planner:
             rec.last_step = state.step
             rec.state, rec.reason = dec.state, dec.reason
             rec.candidate = next((i for i in state.instances if i.id == dec.candidate_id), None)
-            rec.rejections = runner.rejections()
+            rec.rejections = rec.earlier_rejections + runner.rejections()
             rec.updated_s = time.time()
             action = Action(episode_id=state.episode_id, step=state.step, robot=robot, action=dec.action,
                             goal_id=rec.goal_id)
@@ -399,8 +595,8 @@ class Planner:
             return
         self._last_republish = now
         for rec in list(self.active.values()):
-            if rec.running and rec.runner is not None and rec.runner.last_step < 0 and \
-                    now - rec.published_s >= self.settings.goal_republish_s:
+            if rec.running and rec.runner is not None and (rec.runner.last_step < 0 or rec.needs_goal) and \
+                    rec.state is not EpisodeState.DEGRADED and now - rec.published_s >= self.settings.goal_republish_s:
                 try:
                     self.publish_goal(rec, wait=False)
                 except (BusError, CodecError) as exc:
@@ -411,9 +607,14 @@ class Planner:
         for robot, rec in list(self.active.items()):
             robots[robot] = {"goal_id": rec.goal_id, "episode_id": rec.episode_id, "state": rec.state.value,
                              "reason": rec.reason, "steps": rec.steps, "last_step": rec.last_step,
-                             "mode": rec.options.mode}
+                             "mode": rec.options.mode, "missing_services": list(rec.missing),
+                             "degraded_s": round(rec.current_degraded_s(), 3), "map_restarts": rec.map_restarts}
+        services = self.liveness.snapshot()
+        lost = [s for s, v in services.items() if v == "lost"]
         return {"service": SERVICE, "robots": robots, "counts": dict(self.counts),
-                "malformed_map_states": self.states.counts.rejected, "goals_kept": len(self.goals)}
+                "malformed_map_states": self.states.counts.rejected, "goals_kept": len(self.goals),
+                "services": services, "missing_services": lost,
+                "degraded": sorted(r for r, rec in self.active.items() if rec.state is EpisodeState.DEGRADED)}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -473,6 +674,7 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         state.details["parser_url"] = lambda: settings.parser_url
         state.details["robots"] = lambda: ",".join(sorted(planner.active)) or "none"
         state.details["worker_errors"] = lambda: str(planner.worker.errors)
+        state.details["services"] = lambda: ",".join(f"{k}={v}" for k, v in planner.liveness.snapshot().items())
         planner.worker.start()
         hub = None
         if settings.viewer:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import AliasChoices, Field
+from pydantic import AliasChoices, Field, field_validator
 
+from services.common.keys import SERVICES
 from services.common.messages import PlannerOptions
 from services.common.settings import ServiceSettings, service_config
 from services.planner.episode import EpisodeConfig
@@ -50,6 +51,23 @@ class Settings(ServiceSettings):
                          "benchmarks on a small machine may turn it off)")
     viewer_hz: float = Field(default=4.0, gt=0, le=30, description="Viewer refresh rate, Hz")
     max_history: int = Field(default=200, ge=1, description="Finished goals kept for GET /goals/{id}")
+    # Degraded mode (docs/reliability.md): the services a running episode needs, watched by their
+    # liveliness tokens; while one of them is lost the planner sends no action.
+    required_services: list[str] = Field(default_factory=lambda: ["perception", "mapping"],
+                                         description="Services an active episode needs (JSON list): their loss "
+                                                     "pauses every running goal as 'degraded'")
+    liveness_per_robot: bool = Field(default=False, description="Require each robot's own token "
+                                     "cnav/{robot}/alive/{service} (one process per robot) instead of any "
+                                     "instance of the service (one process serving every robot, the default)")
+
+    @field_validator("required_services")
+    @classmethod
+    def _known_services(cls, v: list[str]) -> list[str]:
+        bad = [x for x in v if x not in SERVICES or x == "planner"]
+        if bad:
+            raise ValueError(f"required_services: unknown or self {bad}; choose from "
+                             f"{[x for x in SERVICES if x != 'planner']}")
+        return list(dict.fromkeys(v))
 
     def default_options(self) -> PlannerOptions:
         return PlannerOptions(mode=self.mode, exploration=self.exploration, verify_category=self.verify_category,
