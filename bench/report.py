@@ -464,8 +464,8 @@ def run_all(args: argparse.Namespace) -> int:
     plan.out.mkdir(parents=True, exist_ok=True)
     results = plan.out / "results.jsonl"
     meta: dict[str, Any] = {"date": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-                            "command": "contextnav bench all " + " ".join(sys.argv[3:] if sys.argv[1:3] == ["bench", "all"]
-                                                                            else sys.argv[1:]),
+                            "command": ("contextnav bench all " + " ".join(
+                                sys.argv[3:] if sys.argv[1:3] == ["bench", "all"] else sys.argv[1:])).strip(),
                             "machine": machine_info()}
     say(f"report {plan.out}: {len(plan.rows)} rows ({len(plan.configs)} configurations) x {plan.n} episodes, "
         f"{plan.width_px}x{plan.height_px} camera, {plan.workers} workers")
