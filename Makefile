@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 run: install
-	$(VENV)/bin/contextnav up
+	$(VENV)/bin/contextnav up --demo
 
 test: install llm-server
 	$(PY) -m pytest $(PYTEST_ARGS)

@@ -14,6 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port-offset", type=int, default=0, help="add this to every default HTTP port")
     p.add_argument("--only", nargs="+", default=None, metavar="SERVICE", help="start only these services")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for each /health")
+    p.add_argument("--demo", action="store_true", help="once up, run one demo episode and write its report "
+                                                       "to RUN_DIR/demo/ (what `make run` does)")
     p.set_defaults(func=run_up)
     d = sub.add_parser("down", help="stop a stack started with 'up --detach'")
     d.add_argument("--run-dir", default="run")
@@ -93,6 +95,20 @@ def run_up(args: argparse.Namespace) -> int:
     print("stack ready:")
     for name, url in stack.urls().items():
         print(f"  {name:<11} {url}")
+    urls = stack.urls()
+    print(f"live viewer: {urls['planner']}/" if "planner" in urls else "", flush=True)
+    if args.demo and {"sim", "planner"} <= set(urls):
+        import os
+
+        from contextnav.demo import run_demo
+
+        print("running one demo episode (watch it in the viewer)...", flush=True)
+        try:
+            report = run_demo(urls["sim"], urls["planner"], stack.zenoh_endpoint, launcher.run_dir / "demo",
+                              token=os.environ.get("CNAV_API_TOKEN"), log=lambda s: print(s, flush=True))
+            print(f"demo report: {report}", flush=True)
+        except Exception as exc:  # the stack stays up for the user even if the demo fails
+            print(f"demo episode failed: {exc}", flush=True)
     print("Ctrl-C stops the stack", flush=True)
     try:
         launcher.watch()
