@@ -8,12 +8,20 @@ lives outside the planner and mapping services on purpose: those never see the s
 Results are appended to a JSON-lines file, one line per finished episode, flushed and fsynced, so an
 interrupted run resumes where it stopped: lines already present for the same (split, seed, mode,
 ablation) configuration are skipped.
+
+Faults (docs/reliability.md): the runner watches the liveliness tokens of the planner and the simulator;
+when either is lost mid-episode (its goal or episode state is gone with it) it waits for the service to
+come back and runs the episode again from its start, so each finished episode is written exactly once.
+When the planner reports ``degraded`` and then resumes (a perception or mapping restart), the runner asks
+the simulator to publish the current frame again (the restarted service missed it, and the lock-step loop
+would otherwise wait forever); it does the same after ``stall_s`` without progress.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +43,10 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 
 class RunError(RuntimeError):
     """The run cannot go on (stack unreachable, split unknown, ...); the text says why."""
+
+
+class Interrupted(RuntimeError):
+    """The episode in flight lost its planner or simulator (their state is gone): run it again."""
 
 
 def options_for(mode: str, ablations: Iterable[str]) -> PlannerOptions:
@@ -115,6 +127,10 @@ class Endpoints:
         return {"Authorization": f"Bearer {self.token}"} if self.token else {}
 
 
+# Services whose death loses the episode in flight (the planner's goal record, the simulator's episode).
+EPISODE_OWNERS: tuple[str, ...] = ("planner", "sim")
+
+
 @dataclass
 class EpisodeRunner:
     """Runs episodes one at a time on one robot, lock-step through the whole stack."""
@@ -124,20 +140,71 @@ class EpisodeRunner:
     step_budget_s: float = 2.0          # wall-clock allowance per simulator step before giving up
     min_episode_s: float = 60.0
     log: Callable[[str], None] = print
+    retries: int = 2                    # re-runs of an episode whose planner or simulator was lost
+    service_wait_s: float = 120.0       # how long to wait for a lost planner or simulator to come back, s
+    stall_s: float = 15.0               # re-send the current frame after this long without a step, s
+    resume_retry_s: float = 3.0         # ... and this soon after a resume that brought no step, s
     _http: httpx.Client = field(init=False)
 
     def __post_init__(self) -> None:
         self._http = httpx.Client(timeout=60.0, headers=self.ep.headers())
         from services.common.bus import Bus, BusSettings
-        from services.common.keys import Keys
-        from services.common.messages import EpisodeResult
+        from services.common.keys import Keys, all_alive
+        from services.common.messages import EpisodeResult, EpisodeStatus
 
         self._bus = Bus(BusSettings(mode="client", connect=[self.ep.zenoh_endpoint]), "contextnav-run").open()
         self._results = self._bus.subscribe(Keys(self.robot).episode, EpisodeResult, maxsize=64)
+        self._status = self._bus.subscribe(Keys(self.robot).status, EpisodeStatus, maxsize=4096, drop_oldest=True)
+        self._alive = self._bus.watch_alive(all_alive())
+        self._stop = threading.Event()
+        self._owners_seen: set[str] = set()     # episode owners with a live token when the attempt began
 
     def close(self) -> None:
+        self._stop.set()
         self._bus.close()
         self._http.close()
+
+    # ---- the stack's health -----------------------------------------------------------------------
+    def services_alive(self) -> set[str]:
+        """Services with at least one live liveliness token."""
+        from services.common.keys import parse_alive
+
+        out = set()
+        for key in self._alive.alive():
+            try:
+                out.add(parse_alive(key)[1])
+            except ValueError:
+                continue
+        return out
+
+    def _healthy(self, url: str) -> bool:
+        try:
+            return self._http.get(f"{url}/health", timeout=2.0).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    def wait_for_stack(self, why: str) -> float:
+        """Block until the planner and simulator answer ``/health`` (and have tokens, when they had them);
+        returns the seconds waited; RunError after ``service_wait_s``."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < self.service_wait_s:
+            alive = self.services_alive()
+            if self._healthy(self.ep.planner_url) and self._healthy(self.ep.sim_url) and \
+                    all(s in alive for s in EPISODE_OWNERS if s in self._owners_seen):
+                return time.monotonic() - t0
+            if self._stop.wait(0.3):
+                break
+        raise RunError(f"{why}; the planner or simulator did not come back within {self.service_wait_s:.0f} s")
+
+    def _resend_frame(self, episode_id: str) -> bool:
+        """Ask the simulator to publish the robot's current frame again (services drop it as a duplicate
+        when they had it)."""
+        try:
+            r = self._http.post(f"{self.ep.sim_url}/episodes/{episode_id}/frame", params={"robot": self.robot},
+                                timeout=10.0)
+        except httpx.HTTPError:
+            return False
+        return r.status_code == 200
 
     def list_episodes(self, split: str, n: int, seed: int) -> list[str]:
         try:
@@ -161,11 +228,37 @@ class EpisodeRunner:
         return ids[:n]
 
     def run_one(self, episode_id: str, options: PlannerOptions) -> dict[str, Any]:
-        """Start one episode, post its goal, wait for the scored result."""
+        """Start one episode, post its goal, wait for the scored result. An episode whose planner or
+        simulator is lost is run again from its start (up to ``retries`` times) once they are back."""
+        interruptions: list[str] = []
+        waited = 0.0
+        for attempt in range(1, self.retries + 2):
+            try:
+                row = self._attempt(episode_id, options)
+            except Interrupted as exc:
+                interruptions.append(str(exc))
+                self.log(f"  {episode_id}: {exc}; waiting for the stack (attempt {attempt}/{self.retries + 1})")
+                if attempt > self.retries:
+                    raise RunError(f"{episode_id}: {exc}; gave up after {attempt} attempts") from None
+                waited += self.wait_for_stack(f"{episode_id}: {exc}")
+                continue
+            row.update({"attempts": attempt, "interruptions": interruptions, "waited_for_stack_s": round(waited, 3)})
+            return row
+        raise AssertionError("unreachable")
+
+    def _attempt(self, episode_id: str, options: PlannerOptions) -> dict[str, Any]:
+        from services.common.messages import EpisodeState
+
         while self._results.get_nowait() is not None:   # stale results of earlier episodes
             pass
+        while self._status.get_nowait() is not None:
+            pass
+        self._owners_seen = {s for s in EPISODE_OWNERS if s in self.services_alive()}
         t0 = time.monotonic()
-        r = self._http.post(f"{self.ep.sim_url}/episodes/{episode_id}/start", json={"robot": self.robot})
+        try:
+            r = self._http.post(f"{self.ep.sim_url}/episodes/{episode_id}/start", json={"robot": self.robot})
+        except httpx.HTTPError as exc:
+            raise Interrupted(f"simulator unreachable ({type(exc).__name__})") from None
         if r.status_code != 200:
             raise RunError(f"start {episode_id}: {r.status_code} {r.text[:200]}")
         info = r.json()
@@ -176,48 +269,112 @@ class EpisodeRunner:
                 goal[k] = info[k]
         if not goal["text"] and not (goal.get("intrinsic_text") or goal.get("extrinsic_text")):
             goal["text"] = info.get("target")
-        g = self._http.post(f"{self.ep.planner_url}/goals", json=goal)
+        try:
+            g = self._http.post(f"{self.ep.planner_url}/goals", json=goal)
+        except httpx.HTTPError as exc:
+            raise Interrupted(f"planner unreachable ({type(exc).__name__})") from None
+        if g.status_code in (502, 503):      # the parser or the planner's bus is restarting
+            raise Interrupted(f"POST /goals answered {g.status_code}: {g.text[:200]}")
         if g.status_code != 201:
             raise RunError(f"POST /goals for {episode_id}: {g.status_code} {g.text[:300]}")
         goal_id = g.json()["goal_id"]
         max_steps = int(info.get("max_steps", 500))
-        deadline = t0 + max(self.min_episode_s, max_steps * self.step_budget_s)
+        budget = max(self.min_episode_s, max_steps * self.step_budget_s)
         result = None
-        while time.monotonic() < deadline:
-            got = self._results.get(timeout_s=1.0)
+        degraded_since: float | None = None
+        degraded_s, spells, resent, missing_seen = 0.0, 0, 0, set()
+        last_step, last_progress = -1, time.monotonic()
+        resume_check: float | None = None
+        resume_tries = 0
+
+        def paused_s(now: float) -> float:     # time spent degraded does not count against the budget
+            return degraded_s + (now - degraded_since if degraded_since is not None else 0.0)
+
+        while time.monotonic() - t0 < budget + paused_s(time.monotonic()):
+            got = self._results.get(timeout_s=0.25)
             if got is not None and got.msg.episode_id == episode_id:
                 result = got.msg.model_dump(mode="json")
                 break
+            now = time.monotonic()
+            while (st := self._status.get_nowait()) is not None:
+                msg = st.msg
+                if msg.goal_id != goal_id:
+                    continue
+                if msg.state is EpisodeState.DEGRADED:
+                    if degraded_since is None:
+                        degraded_since, spells = now, spells + 1
+                    missing_seen.update(msg.missing_services)
+                    continue
+                if degraded_since is not None:      # resumed: the restarted service missed the frame
+                    degraded_s += now - degraded_since
+                    degraded_since = None
+                    resent += self._resend_frame(episode_id)
+                    resume_check, last_progress, resume_tries = now + self.resume_retry_s, now, 0
+                if msg.step > last_step:
+                    last_step, last_progress, resume_check = msg.step, now, None
+            alive = self.services_alive()
+            lost = [s for s in self._owners_seen if s not in alive]
+            if lost:
+                raise Interrupted(f"{' and '.join(lost)} lost during {episode_id} (step {max(last_step, 0)})")
+            if degraded_since is not None:
+                continue
+            if (resume_check is not None and now >= resume_check) or now - last_progress >= self.stall_s:
+                self._check_goal(goal_id)
+                resent += self._resend_frame(episode_id)
+                last_progress = now
+                resume_tries += resume_check is not None
+                # A restarted service may declare its token before its subscriptions: re-send a few
+                # times soon after a resume, then only on a long stall.
+                resume_check = now + self.resume_retry_s if resume_check is not None and resume_tries < 5 else None
         wall = time.monotonic() - t0
         if result is None:   # the bus result may have been missed: ask the simulator directly
-            rr = self._http.get(f"{self.ep.sim_url}/episodes/{episode_id}/result", params={"robot": self.robot})
+            try:
+                rr = self._http.get(f"{self.ep.sim_url}/episodes/{episode_id}/result", params={"robot": self.robot})
+            except httpx.HTTPError as exc:
+                raise Interrupted(f"simulator unreachable ({type(exc).__name__})") from None
             if rr.status_code == 200:
                 result = rr.json()
         if result is None:
-            raise RunError(f"{episode_id}: no result within {deadline - t0:.0f} s")
+            raise RunError(f"{episode_id}: no result within {wall:.0f} s")
         planner: dict[str, Any] = {}
         for _ in range(20):    # the planner closes its record when it sees the same result: give it a moment
-            status = self._http.get(f"{self.ep.planner_url}/goals/{goal_id}")
+            try:
+                status = self._http.get(f"{self.ep.planner_url}/goals/{goal_id}")
+            except httpx.HTTPError:
+                break          # the result stands; only the planner's side of the record is missing
             planner = status.json() if status.status_code == 200 else {}
             if planner.get("result") is not None or status.status_code != 200:
                 break
             time.sleep(0.05)
         return {**result, "wall_s": wall, "goal_id": goal_id, "target": info.get("target"),
                 "planner_state": planner.get("state"), "planner_reason": planner.get("reason"),
-                "rejections": len(planner.get("rejections") or []), "vqa_calls": planner.get("vqa_calls", 0)}
+                "rejections": len(planner.get("rejections") or []), "vqa_calls": planner.get("vqa_calls", 0),
+                "degraded_spells": spells, "degraded_s": round(degraded_s, 3),
+                "degraded_services": sorted(missing_seen), "frames_resent": resent,
+                "map_restarts": planner.get("map_restarts", 0)}
+
+    def _check_goal(self, goal_id: str) -> None:
+        """Interrupted if the planner no longer knows the goal (it was restarted between two looks)."""
+        try:
+            r = self._http.get(f"{self.ep.planner_url}/goals/{goal_id}", timeout=5.0)
+        except httpx.HTTPError as exc:
+            raise Interrupted(f"planner unreachable ({type(exc).__name__})") from None
+        if r.status_code == 404:
+            raise Interrupted(f"the planner no longer knows goal {goal_id} (restarted)")
 
 
 def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Path, ep: Endpoints,
         robot: str = "r0", log: Callable[[str], None] = print, step_budget_s: float = 2.0,
-        only: list[str] | None = None) -> dict[str, Any]:
+        only: list[str] | None = None, stall_s: float = 15.0) -> dict[str, Any]:
     """Run (or resume) ``n`` episodes of ``split`` (or just the ``only`` ids among them); returns the
-    summary of this configuration's rows."""
+    summary of this configuration's rows. ``stall_s``: seconds without a step before the current frame
+    is published again (a frame lost on a lossy channel or dropped by a full queue)."""
     options = options_for(mode, ablations)
     tag = config_tag(split, seed, mode, ablations)
     if robot == "auto":
         robot = robot_for(tag)
     done = {r["episode_id"] for r in read_results(out) if r.get("config") == tag}
-    runner = EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=log)
+    runner = EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=log, stall_s=stall_s)
     errors: list[str] = []
     try:
         ids = runner.list_episodes(split, 10_000 if only else n, seed)
@@ -230,15 +387,18 @@ def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Pat
         if done:
             log(f"resuming: {len(ids) - len(todo)} of {len(ids)} episodes already in {out}")
         for k, eid in enumerate(todo, 1):
+            if eid in done:      # listed twice: one row per episode and configuration, ever
+                continue
             try:
                 row = runner.run_one(eid, options)
-            except RunError as exc:
+            except (RunError, httpx.HTTPError) as exc:
                 errors.append(str(exc))
                 log(f"  [{k}/{len(todo)}] {eid}: error: {exc}")
                 continue
             row.update({"config": tag, "split": split, "seed": seed, "mode": mode, "ablations": sorted(ablations),
                         "options": options.model_dump(mode="json")})
             append_result(out, row)
+            done.add(eid)
             log(f"  [{k}/{len(todo)}] {eid}: {row['outcome']} spl={row['spl']:.3f} steps={row['steps']} "
                 f"({row['steps'] / max(row['wall_s'], 1e-9):.1f} steps/s)")
     finally:

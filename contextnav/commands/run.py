@@ -5,7 +5,9 @@
 
 Starts the stack (router + five services, ``contextnav up`` style) unless one is already running from
 ``--run-dir`` or answering on the default ports, appends one line per finished episode to ``--out``
-(flushed and fsynced; an interrupted run resumes), and prints SR, SPL, outcome counts and steps/s.
+(flushed and fsynced; an interrupted run resumes), and prints SR, SPL, outcome counts and steps/s. A stack
+started here is supervised: a crashed service is restarted, and an episode whose planner or simulator
+died is run again once it is back, so each finished episode is written exactly once.
 """
 
 from __future__ import annotations
@@ -81,6 +83,9 @@ def run(args: argparse.Namespace) -> int:
             launcher = Launcher(args.run_dir, zport, ports, extra_env=env)
             say(f"starting the stack (logs in {launcher.run_dir}/logs)")
             launcher.up(progress=not args.json)
+            # Crashed services are restarted while the episodes run (bounded, with back-off); the runner
+            # re-runs an episode whose planner or simulator died (docs/reliability.md).
+            launcher.supervise(say=say)
         except LaunchError as exc:
             raise CliError(str(exc)) from None
         urls = launcher.stack.urls()

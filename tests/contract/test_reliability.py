@@ -180,7 +180,7 @@ def test_perception_loss_holds_the_newest_state_and_acts_on_it_when_back(stack) 
 
 def test_services_never_seen_do_not_degrade(stack) -> None:
     """A map source without tokens (tests, a replay) is served; what was never seen is only reported."""
-    http, bus, fakes, endpoint = stack
+    http = stack[0]
     _wait_alive(http, {"perception": "alive", "mapping": "alive"})
     live = ServiceLiveness(["perception", "mapping", "sim"])
     live.update({"cnav/robot0/alive/mapping", "cnav/x/alive/perception", "cnav/bad key/alive/sim"})

@@ -1,0 +1,237 @@
+"""Faults through the whole stack (real processes on loopback): kill -9 mapping (and perception)
+mid-episode, kill -9 the planner during a 10-episode run.
+
+One supervised stack (``Launcher.up`` + ``Launcher.supervise``, as ``contextnav run`` does) at 160x120 px
+serves both tests; tiny generated splits keep the episodes short (``max_steps`` via the simulator's
+``POST /episodes/generate``). The test's own Zenoh session watches ``cnav/{robot}/action`` and
+``cnav/{robot}/status`` to check what the planner sent while degraded.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from bench.closed_loop import Endpoints, read_results, run
+from contextnav.launcher import Launcher
+from services.common import messages as m
+from services.common.bus import Bus, BusSettings
+from services.common.keys import Keys
+
+pytestmark = [pytest.mark.timeout(400), pytest.mark.slow]
+
+SMALL = {"CNAV_SIM_WIDTH_PX": "160", "CNAV_SIM_HEIGHT_PX": "120", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_N": "1",
+         "CNAV_SIM_SEED": "0", "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
+
+
+def free_block(n: int) -> int:
+    """A base port with ``n`` consecutive free loopback ports after it."""
+    for _ in range(100):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + n >= 65000:
+            continue
+        ok = True
+        for p in range(base, base + n):
+            with socket.socket() as t:
+                try:
+                    t.bind(("127.0.0.1", p))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    pytest.skip("no free block of loopback ports")
+
+
+def start_stack(run_dir: Path, extra_env: dict[str, str] | None = None) -> tuple[Launcher, Endpoints]:
+    """A supervised stack on fresh loopback ports (the caller calls ``launcher.down()``)."""
+    base = free_block(6)
+    ports = {"planner": base + 1, "sim": base + 2, "llm_parser": base + 3, "perception": base + 4,
+             "mapping": base + 5}
+    launcher = Launcher(run_dir, base, ports, extra_env={**SMALL, **(extra_env or {})}, health_timeout_s=180,
+                        max_restarts=3)
+    launcher.up(progress=False)
+    launcher.supervise(say=lambda s: None)
+    urls = launcher.stack.urls()
+    return launcher, Endpoints(urls["sim"], urls["planner"], launcher.stack.zenoh_endpoint)
+
+
+def generate(ep: Endpoints, name: str, n: int, max_steps: int) -> list[str]:
+    r = httpx.post(f"{ep.sim_url}/episodes/generate", json={"split": "coin-seen", "n": n, "seed": 0, "name": name,
+                                                           "max_steps": max_steps}, timeout=120)
+    assert r.status_code == 200, r.text
+    return r.json()["episode_ids"]
+
+
+def logs(run_dir: Path, n: int = 6) -> str:
+    tails = []
+    for f in sorted((Path(run_dir) / "logs").glob("*.log")):
+        lines = f.read_text(errors="replace").splitlines()[-n:]
+        tails.append(f"--- {f.name}\n" + "\n".join(lines))
+    return "\n".join(tails)
+
+
+class Watch:
+    """The test's Zenoh session: actions and planner statuses of one robot, with wall-clock receive times."""
+
+    def __init__(self, ep: Endpoints, robot: str):
+        self.bus = Bus(BusSettings(mode="client", connect=[ep.zenoh_endpoint]), "fault-watch").open()
+        k = Keys(robot)
+        self.actions: list[tuple[float, m.Action]] = []
+        self.statuses: list[tuple[float, m.EpisodeStatus]] = []
+        self._subs = [(self.bus.subscribe(k.action, m.Action, maxsize=100_000), self.actions),
+                      (self.bus.subscribe(k.status, m.EpisodeStatus, maxsize=100_000), self.statuses)]
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._pump, daemon=True)
+        self._t.start()
+
+    def _pump(self) -> None:
+        while not self._stop.is_set():
+            busy = False
+            for sub, out in self._subs:
+                while (got := sub.get_nowait()) is not None:
+                    out.append((got.received_s, got.msg))
+                    busy = True
+            if not busy:
+                time.sleep(0.01)
+
+    def wait(self, pred, timeout_s: float) -> Any:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for t, msg in list(self.actions) + list(self.statuses):
+                if pred(msg):
+                    return t, msg
+            time.sleep(0.02)
+        return None
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2)
+        self.bus.close()
+
+
+def pid_of(launcher: Launcher, name: str) -> int:
+    return next(p.pid for p in launcher.stack.procs if p.name == name)
+
+
+def wait_restarted(launcher: Launcher, name: str, timeout_s: float = 90) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if launcher.restarts()[name] >= 1:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{name} was not restarted")
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("faults")
+    launcher, ep = start_stack(run_dir)
+    try:
+        yield launcher, ep, run_dir
+    finally:
+        launcher.down()
+
+
+@pytest.mark.parametrize("victim", ["mapping", "perception"])
+def test_kill_service_mid_episode_degrades_within_2s_pauses_and_finishes(stack, tmp_path: Path, victim: str) -> None:
+    launcher, ep, run_dir = stack
+    ids = generate(ep, "faults-map", 4, 60)
+    eid, robot = ids[3 if victim == "mapping" else 1], f"fault-{victim}"
+    watch = Watch(ep, robot)
+    out = tmp_path / "results.jsonl"
+    box: dict[str, Any] = {}
+    t0 = time.monotonic()
+    runner = threading.Thread(target=lambda: box.update(s=run("faults-map", 4, 0, "contextnav", [], out, ep,
+                                                              robot=robot, log=lambda s: None, only=[eid])))
+    runner.start()
+    try:
+        # Mid-episode: during the initial look (12 turns), when the planner never stops on its own.
+        assert watch.wait(lambda x: isinstance(x, m.Action) and x.step >= 4, 120), logs(run_dir)
+        t_kill = time.time()
+        os.kill(pid_of(launcher, victim), 9)
+        seen = watch.wait(lambda x: isinstance(x, m.EpisodeStatus) and x.state is m.EpisodeState.DEGRADED, 10)
+        assert seen is not None, "the planner never reported degraded: " + logs(run_dir)
+        t_degraded, st = seen
+        latency_s = t_degraded - t_kill
+        print(f"\ndegraded-detection latency after kill -9 of {victim}: {latency_s * 1000:.0f} ms")
+        assert latency_s < 2.0, f"degraded reported {latency_s:.2f} s after the kill"
+        assert st.missing_services == [victim]
+        status = httpx.get(f"{ep.planner_url}/status", timeout=5).json()
+        assert robot in status["degraded"] and victim in status["robots"][robot]["missing_services"]
+        wait_restarted(launcher, victim)
+        runner.join(180)
+        assert not runner.is_alive(), f"the episode did not finish after {victim} came back: " + logs(run_dir)
+    finally:
+        watch.close()
+    wall = time.monotonic() - t0
+    rows = read_results(out)
+    assert len(rows) == 1 and box["s"]["errors"] == [], (box.get("s"), logs(run_dir))
+    row = rows[0]
+    assert row["episode_id"] == eid and row["degraded_spells"] == 1 and row["degraded_services"] == [victim]
+    # After a mapping restart the planner starts over on the fresh map; after a perception restart the map
+    # is intact and the held map state is acted on.
+    assert row["map_restarts"] == (1 if victim == "mapping" else 0)
+    assert row["frames_resent"] >= 1 and row["attempts"] == 1
+    # No action while degraded: nothing between the degraded status and the resumed one.
+    resumed = next((t for t, s in watch.statuses if t > t_degraded and s.state is not m.EpisodeState.DEGRADED), None)
+    assert resumed is not None
+    during = [a for t, a in watch.actions if t_degraded <= t <= resumed and a.episode_id == eid]
+    assert during == [], f"actions sent while degraded: {during}"
+    # Every step of the episode got exactly one action (none lost, none twice).
+    steps = Counter(a.step for _, a in watch.actions if a.episode_id == eid)
+    assert sorted(steps) == list(range(row["steps"])) and set(steps.values()) == {1}, steps
+    print(f"{victim} kill: degraded for {row['degraded_s']:.1f} s (restart included), episode {row['outcome']} "
+          f"after {row['steps']} steps, frames re-sent {row['frames_resent']}, wall {wall:.1f} s")
+
+
+def test_kill_planner_during_ten_episodes_writes_each_exactly_once(stack, tmp_path: Path) -> None:
+    launcher, ep, run_dir = stack
+    ids = generate(ep, "faults-ten", 10, 10)
+    robot = "fault-ten"
+    watch = Watch(ep, robot)
+    out = tmp_path / "results.jsonl"
+    box: dict[str, Any] = {}
+    t0 = time.monotonic()
+    runner = threading.Thread(target=lambda: box.update(s=run("faults-ten", 10, 0, "contextnav", [], out, ep,
+                                                              robot=robot, log=lambda s: None)))
+    runner.start()
+    try:
+        deadline = time.monotonic() + 150
+        while time.monotonic() < deadline and len(read_results(out)) < 3:
+            time.sleep(0.1)
+        done = {r["episode_id"] for r in read_results(out)}
+        assert len(done) >= 3, logs(run_dir)
+        # Mid-episode: an action of an episode not yet written, at step 2 or later.
+        hit = watch.wait(lambda x: isinstance(x, m.Action) and x.episode_id not in done and x.step >= 2, 60)
+        assert hit is not None, logs(run_dir)
+        victim = hit[1].episode_id
+        os.kill(pid_of(launcher, "planner"), 9)
+        wait_restarted(launcher, "planner")
+        runner.join(240)
+        assert not runner.is_alive(), "the run did not finish after the planner came back: " + logs(run_dir)
+    finally:
+        watch.close()
+    wall = time.monotonic() - t0
+    rows = read_results(out)
+    counts = Counter(r["episode_id"] for r in rows)
+    assert sorted(counts) == sorted(ids) and set(counts.values()) == {1}, (counts, box.get("s"))
+    assert box["s"]["errors"] == [] and box["s"]["episodes"] == 10
+    retried = [r for r in rows if r["attempts"] > 1]
+    assert [r["episode_id"] for r in retried] == [victim], [(r["episode_id"], r["attempts"]) for r in rows]
+    assert "planner" in retried[0]["interruptions"][0]
+    # Resuming the same run writes nothing more.
+    again = run("faults-ten", 10, 0, "contextnav", [], out, ep, robot=robot, log=lambda s: None)
+    assert len(read_results(out)) == 10 and again["episodes"] == 10
+    print(f"\nplanner kill: {victim} re-run after {retried[0]['waited_for_stack_s']:.1f} s waiting for the planner; "
+          f"10 rows, each once; wall {wall:.1f} s")

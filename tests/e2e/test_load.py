@@ -1,0 +1,159 @@
+"""Load: 4 robots at once through one perception and one mapping server (real processes on loopback).
+
+Four runner threads (``bench.closed_loop.run``, one robot namespace each) drive two short episodes each
+on one supervised stack, while a fifth robot key is flooded with frames as fast as this process can send
+them (a camera far faster than the services), so the frame queues' bounds have to act. The test's own
+Zenoh session counts every action and goal on the bus: each step
+of each episode must have exactly one action (none lost, none twice), every posted goal must have been
+announced, the simulator must have dropped no action as late or early, and the services' frame queues
+stay bounded (perception keeps the latest frame per robot; mapping a bounded drop-oldest queue). The
+dropped-frame counts are printed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import threading
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from bench.closed_loop import read_results, run
+from services.common import messages as m
+from services.common.bus import Bus, BusSettings
+from services.common.geometry import camera_pose
+from services.common.keys import Keys, all_robots
+
+pytestmark = [pytest.mark.timeout(400), pytest.mark.slow]
+
+_spec = importlib.util.spec_from_file_location("e2e_faults_helpers", Path(__file__).with_name("test_faults.py"))
+faults = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(faults)
+
+ROBOTS = 4
+PER_ROBOT = 2
+MAX_STEPS = 25
+FLOOD = "load-flood"
+FLOOD_S = 4.0          # the flood lasts this long (or 5000 frames)
+STALL_S = 4.0          # a robot frame dropped by a full queue is re-sent after this long without a step
+
+
+def flood(bus: Bus, stop: threading.Event, sent: list[int]) -> None:
+    """Valid 160x120 frames on ``cnav/load-flood/frames`` without pause (lossy QoS, as cameras publish)."""
+    cam = m.CameraInfo(width_px=160, height_px=120, fx_px=97.0, fy_px=97.0, cx_px=79.5, cy_px=59.5)
+    rng = np.random.default_rng(0)
+    arrays = {"rgb": rng.integers(0, 255, (120, 160, 3), dtype=np.uint8),
+              "depth": rng.integers(600, 4000, (120, 160)).astype(np.uint16)}
+    pub = bus.publisher(Keys(FLOOD).frames, reliable=False)
+    pub.wait_matched(5.0)
+    step = 0
+    t_end = time.monotonic() + FLOOD_S
+    while not stop.is_set() and step < 5000 and time.monotonic() < t_end:
+        pub.put(m.Frame(episode_id="flood", step=step, robot=FLOOD, camera=cam, pose=m.Pose2D(x_m=0, y_m=0, yaw_rad=0),
+                        T_world_cam=camera_pose(0.0, 0.0, 0.0, 0.88).tolist(), camera_height_m=0.88), arrays)
+        step += 1
+        sent[0] = step
+
+
+def _metric(text: str, name: str) -> dict[str, float]:
+    """``{labels: value}`` of one Prometheus metric family in a /metrics text."""
+    out = {}
+    for line in text.splitlines():
+        mt = re.match(rf"^{name}(\{{[^}}]*\}})?\s+([0-9.eE+-]+)$", line)
+        if mt:
+            out[mt.group(1) or ""] = float(mt.group(2))
+    return out
+
+
+def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> None:
+    launcher, ep = faults.start_stack(tmp_path / "run")
+    bus = Bus(BusSettings(mode="client", connect=[ep.zenoh_endpoint]), "load-watch").open()
+    try:
+        actions = bus.subscribe(all_robots("action"), m.Action, maxsize=100_000)
+        goals = bus.subscribe(all_robots("goal"), m.ActiveGoal, maxsize=100_000)
+        ids = faults.generate(ep, "load", ROBOTS * PER_ROBOT, MAX_STEPS)
+        outs = [tmp_path / f"results-{k}.jsonl" for k in range(ROBOTS)]
+        summaries: dict[int, Any] = {}
+
+        def drive(k: int) -> None:
+            summaries[k] = run("load", ROBOTS * PER_ROBOT, 0, "contextnav", [], outs[k], ep, robot=f"load-{k}",
+                               log=lambda s: None, only=ids[k * PER_ROBOT:(k + 1) * PER_ROBOT], stall_s=STALL_S)
+
+        t0 = time.monotonic()
+        threads = [threading.Thread(target=drive, args=(k,), daemon=True) for k in range(ROBOTS)]
+        stop, sent = threading.Event(), [0]
+        flooder = threading.Thread(target=flood, args=(bus, stop, sent), daemon=True)
+        flooder.start()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(300)
+        wall = time.monotonic() - t0
+        stop.set()
+        flooder.join(10)
+        assert not any(t.is_alive() for t in threads), faults.logs(launcher.run_dir)
+        time.sleep(0.5)    # the last actions and goal ends are in flight
+        seen_actions: dict[tuple[str, str], Counter] = defaultdict(Counter)
+        while (got := actions.get_nowait()) is not None:
+            seen_actions[(got.msg.robot, got.msg.episode_id)][got.msg.step] += 1
+        seen_goals: dict[str, list[bool]] = defaultdict(list)
+        while (got := goals.get_nowait()) is not None:
+            seen_goals[got.msg.goal_id].append(got.msg.active)
+        assert actions.counts.dropped == 0 and goals.counts.dropped == 0
+        # Every episode completed, once.
+        rows = [r for out in outs for r in read_results(out)]
+        assert sorted(r["episode_id"] for r in rows) == sorted(ids), [s.get("errors") for s in summaries.values()]
+        assert all(not s["errors"] for s in summaries.values())
+        steps = 0
+        for r in rows:
+            robot = f"load-{ids.index(r['episode_id']) // PER_ROBOT}"
+            per_step = seen_actions[(robot, r["episode_id"])]
+            # One action per simulator step: none lost on the reliable channel, none sent twice.
+            assert sorted(per_step) == list(range(r["steps"])) and set(per_step.values()) == {1}, (r, per_step)
+            # The goal was announced (active) and its end too.
+            assert True in seen_goals[r["goal_id"]] and False in seen_goals[r["goal_id"]], r["goal_id"]
+            assert r["attempts"] == 1
+            steps += r["steps"]
+        sim = httpx.get(f"{ep.sim_url}/health", timeout=5).json()["details"]
+        dropped_actions = sim.get("actions_dropped", "0")
+        assert not any(k in dropped_actions for k in ("late", "early", "other_episode")), dropped_actions
+        # Frame queues: perception replaces an unprocessed frame by the newer one (counted), mapping's
+        # subscription is bounded and drops the oldest (counted in cnav_bus_dropped_total).
+        import json
+
+        perc = json.loads(httpx.get(f"{launcher.stack.urls()['perception']}/health", timeout=5)
+                          .json()["details"]["robots"])
+        replaced = {r: c.get("replaced", 0) for r, c in perc.items() if r.startswith("load-")}
+        assert len(replaced) == ROBOTS + 1
+        bus_dropped = {}
+        depth = {}
+        for svc in ("perception", "mapping", "planner"):
+            text = httpx.get(f"{launcher.stack.urls()[svc]}/metrics", timeout=5).text
+            bus_dropped[svc] = sum(_metric(text, "cnav_bus_dropped_total").values())
+            depth[svc] = max(_metric(text, "cnav_bus_queue_depth").values() or [0.0])
+        mapping_robots = httpx.get(f"{launcher.stack.urls()['mapping']}/robots", timeout=5).json()
+        resent = {r["episode_id"]: r["frames_resent"] for r in rows if r["frames_resent"]}
+        print(f"\n4 robots x {PER_ROBOT} episodes, {steps} steps in {wall:.1f} s ({steps / wall:.1f} steps/s); "
+              f"actions seen {sum(sum(c.values()) for c in seen_actions.values())}, goals {len(seen_goals)}; "
+              f"robot frames re-sent after a stall: {resent or 0}")
+        print(f"flood: {sent[0]} frames sent on {FLOOD}; dropped frames: perception replaced {replaced}; "
+              f"bus queue drops {bus_dropped}; queue depth now {depth}; sim dropped actions {dropped_actions}")
+        print(f"mapping drops per robot: { {r['robot']: r.get('drops') for r in _robots(mapping_robots)} }")
+        assert all(d <= 256 for d in depth.values()), depth
+        # The bounds acted on the flood alone: the robots' own frames were never replaced or dropped.
+        assert replaced[FLOOD] + bus_dropped["perception"] + bus_dropped["mapping"] > 0
+        assert all(v == 0 for r, v in replaced.items() if r != FLOOD), replaced
+    finally:
+        bus.close()
+        launcher.down()
+
+
+def _robots(body: Any) -> list[dict]:
+    items = body.get("robots", body) if isinstance(body, dict) else body
+    return [r for r in items if isinstance(r, dict) and str(r.get("robot", "")).startswith("load-")]
