@@ -1,0 +1,93 @@
+"""A recorded episode replayed through a fresh mapping service gives the same final instance map as the
+live run (record with contextnav.recording, replay the frames, detections and goal with their timing)."""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+
+import httpx
+import pytest
+
+from bench.closed_loop import Endpoints, EpisodeRunner, options_for
+from contextnav.launcher import Launcher, port_free
+from contextnav.recording import read, record, replay
+from services.common.bus import Bus, BusSettings
+from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
+
+pytestmark = pytest.mark.timeout(420)
+ROBOT = "rec"
+EPISODE = "coin-seen-00003"   # short and easy at this resolution (see tests/e2e/test_closed_loop.py)
+ENV = {"CNAV_SIM_WIDTH_PX": "160", "CNAV_SIM_HEIGHT_PX": "120", "CNAV_SIM_RELIABLE_FRAMES": "true",
+       "CNAV_PLANNER_VIEWER": "false", "CNAV_SIM_N": "6"}
+
+
+def _offset() -> int:
+    for _ in range(50):
+        off = random.randrange(21000, 40000, 10)
+        if all(port_free(p + off) for p in [DEFAULT_ZENOH_PORT, *DEFAULT_PORTS.values()]):
+            return off
+    pytest.skip("no free block of loopback ports")
+
+
+def _instances(url: str) -> list[dict]:
+    r = httpx.get(f"{url}/instances", params={"robot": ROBOT}, timeout=10)
+    assert r.status_code == 200, r.text
+    return sorted(r.json()["instances"], key=lambda i: i["id"])
+
+
+def _key(inst: dict) -> tuple:
+    return (inst["id"], inst["category"], tuple(round(v, 4) for v in inst["center_m"]), round(inst["height_m"], 4),
+            inst["n_views"])
+
+
+def test_replay_through_mapping_reproduces_the_instance_map(tmp_path):
+    off = _offset()
+    ports = {k: v + off for k, v in DEFAULT_PORTS.items()}
+    live = Launcher(tmp_path / "live", DEFAULT_ZENOH_PORT + off, ports, extra_env=ENV)
+    mcap = tmp_path / "episode.mcap"
+    try:
+        live.up(progress=False)
+        urls = live.stack.urls()
+        with Bus(BusSettings(connect=[live.stack.zenoh_endpoint]), "recorder") as rec_bus:
+            stop = threading.Event()
+            t = threading.Thread(target=record, args=(rec_bus, mcap, f"cnav/{ROBOT}/**", stop), daemon=True)
+            t.start()
+            time.sleep(1.0)
+            runner = EpisodeRunner(Endpoints(urls["sim"], urls["planner"], live.stack.zenoh_endpoint), ROBOT)
+            try:
+                row = runner.run_one(EPISODE, options_for("contextnav", []))
+            finally:
+                runner.close()
+            time.sleep(1.5)  # the last map state
+            stop.set()
+            t.join(20)
+        live_instances = _instances(urls["mapping"])
+    finally:
+        live.down()
+    assert row["steps"] > 5 and live_instances, "the live run built no instance map"
+    topics = sorted({k for k, _, _ in read(mcap)})
+    assert f"cnav/{ROBOT}/frames" in topics and f"cnav/{ROBOT}/perception/detections" in topics
+
+    off2 = _offset()
+    replayed = Launcher(tmp_path / "replay", DEFAULT_ZENOH_PORT + off2, {k: v + off2 for k, v in DEFAULT_PORTS.items()},
+                        services=("mapping",), extra_env=ENV)
+    try:
+        replayed.up(progress=False)
+        url = replayed.stack.urls()["mapping"]
+        with Bus(BusSettings(connect=[replayed.stack.zenoh_endpoint]), "replay") as bus:
+            time.sleep(1.5)  # the mapping service's subscriptions must be known before the first put
+            n = replay(bus, mcap, speed=1.0, topics=[f"cnav/{ROBOT}/goal", f"cnav/{ROBOT}/frames",
+                                                     f"cnav/{ROBOT}/perception/detections"])
+        assert n > 2 * row["steps"]
+        deadline = time.monotonic() + 30
+        got: list[dict] = []
+        while time.monotonic() < deadline:
+            got = _instances(url)
+            if [_key(i) for i in got] == [_key(i) for i in live_instances]:
+                break
+            time.sleep(0.5)
+        assert [_key(i) for i in got] == [_key(i) for i in live_instances]
+    finally:
+        replayed.down()
