@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -231,3 +232,45 @@ def test_supervise_restarts_a_killed_process_from_a_thread_and_down_stops_it(tmp
     launcher.down(grace_s=2.0)
     assert not launcher._supervisor.is_alive()
     assert launcher._popen["mapping"].poll() is not None, f"pid {second} left running after down"
+
+
+_HOLDER = """
+import sys, time
+from services.common.bus import Bus, BusSettings
+bus = Bus(BusSettings(mode="client", connect=[sys.argv[1]]), "token-holder").open()
+bus.declare_alive(sys.argv[2])
+print("ready", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_kill_9_drops_the_liveliness_token_well_within_2s() -> None:
+    """The mechanism behind degraded mode: a process killed with SIGKILL closes its TCP link, and the
+    router withdraws its token. Measured over a few kills (printed), each must be far below 2 s."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router = Bus(BusSettings(mode="router", listen=[endpoint], connect=[]), "latency-router").open()
+    key = Keys("robot0").alive("mapping")
+    watch = router.watch_alive(all_alive("mapping"))
+    latencies = []
+    try:
+        for _ in range(3):
+            proc = subprocess.Popen([sys.executable, "-c", _HOLDER, endpoint, key], stdout=subprocess.PIPE, text=True,
+                                    cwd=str(Path(__file__).parents[2]))
+            try:
+                assert proc.stdout.readline().strip() == "ready"
+                deadline = time.monotonic() + 10
+                while not watch.is_alive(key) and time.monotonic() < deadline:
+                    time.sleep(0.005)
+                assert watch.is_alive(key)
+                t_kill = time.monotonic()
+                proc.kill()
+                while watch.is_alive(key) and time.monotonic() - t_kill < 5:
+                    time.sleep(0.002)
+                latencies.append(time.monotonic() - t_kill)
+            finally:
+                proc.kill()
+                proc.wait(5)
+    finally:
+        router.close()
+    print(f"\nliveliness token gone after kill -9: {', '.join(f'{x * 1000:.0f} ms' for x in latencies)}")
+    assert max(latencies) < 1.0, latencies
