@@ -87,6 +87,25 @@ def port_free(port: int, host: str = LOOPBACK) -> bool:
     return True
 
 
+def free_port(host: str = LOOPBACK) -> int:
+    """A TCP port the OS reports free right now (for tests and side-by-side stacks)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def free_port_offset(lo: int = 2000, hi: int = 50000, tries: int = 100) -> int:
+    """An offset (multiple of 10) that frees the router port and every default HTTP port at once."""
+    import random
+
+    wanted = [DEFAULT_ZENOH_PORT, *DEFAULT_PORTS.values()]
+    for _ in range(tries):
+        off = random.randrange(lo, hi, 10)
+        if all(port_free(p + off) for p in wanted):
+            return off
+    raise LaunchError(f"no free block of loopback ports with an offset in [{lo}, {hi})")
+
+
 def _tcp_open(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.settimeout(0.3)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import importlib
 import json
 import re
-import socket
 import struct
 import time
 
@@ -14,6 +13,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from contextnav.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode
@@ -22,12 +22,6 @@ from services.common.geometry import camera_pose
 pytestmark = pytest.mark.timeout(300)
 SERVICES = ("sim", "llm_parser", "perception", "mapping", "planner")
 KEYS = ("frames", "perception/detections", "goal", "map/state", "action", "sim/truth", "status", "sim/episode")
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _garbage() -> list[bytes]:
@@ -68,7 +62,7 @@ def _rejected(metrics: str) -> float:
 
 @pytest.mark.parametrize("service", SERVICES)
 def test_garbage_on_every_key_is_dropped_and_counted(service):
-    endpoint = f"tcp/127.0.0.1:{_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     mod = importlib.import_module(f"services.{service}.service")
     settings = importlib.import_module(f"services.{service}.settings").Settings(robot="r0")
     kwargs = {}

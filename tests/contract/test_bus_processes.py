@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import struct
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from contextnav.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode
@@ -21,15 +21,9 @@ pytestmark = pytest.mark.timeout(90)
 PEER = Path(__file__).with_name("bus_echo_peer.py")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def peer_bus():
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     bus = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "test").open()
     proc = subprocess.Popen([sys.executable, str(PEER), endpoint], stdin=subprocess.PIPE, stdout=subprocess.PIPE,

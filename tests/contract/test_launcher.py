@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import socket
 import subprocess
 import sys
@@ -14,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from contextnav.launcher import START_ORDER, port_free
+from contextnav.launcher import START_ORDER, LaunchError, free_port_offset
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
 pytestmark = pytest.mark.timeout(240)
@@ -22,11 +21,10 @@ ROOT = Path(__file__).parents[2]
 
 
 def _offset() -> int:
-    for _ in range(50):
-        off = random.randrange(2000, 20000, 10)
-        if all(port_free(p + off) for p in [DEFAULT_ZENOH_PORT, *DEFAULT_PORTS.values()]):
-            return off
-    pytest.skip("no free block of ports on loopback")
+    try:
+        return free_port_offset(2000, 20000)
+    except LaunchError:
+        pytest.skip("no free block of ports on loopback")
 
 
 def _alive(pid: int) -> bool:

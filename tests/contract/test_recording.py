@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import threading
@@ -12,8 +11,8 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from contextnav.launcher import free_port
 from contextnav.recording import read, record, replay
-from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode
 
@@ -21,14 +20,8 @@ pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).parents[2]
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_record_then_replay_is_byte_identical(tmp_path, samples):
-    endpoint = f"tcp/127.0.0.1:{_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     hub = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "hub").open()
     client = Bus(BusSettings(mode="peer", connect=[endpoint], listen=[]), "client").open()
     out = tmp_path / "run.mcap"

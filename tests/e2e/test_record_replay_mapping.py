@@ -3,7 +3,6 @@ live run (record with contextnav.recording, replay the frames, detections and go
 
 from __future__ import annotations
 
-import random
 import threading
 import time
 
@@ -11,7 +10,7 @@ import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, port_free
+from contextnav.launcher import Launcher, LaunchError, free_port_offset
 from contextnav.recording import read, record, replay
 from services.common.bus import Bus, BusSettings
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
@@ -24,11 +23,10 @@ ENV = {"CNAV_SIM_WIDTH_PX": "160", "CNAV_SIM_HEIGHT_PX": "120", "CNAV_SIM_RELIAB
 
 
 def _offset() -> int:
-    for _ in range(50):
-        off = random.randrange(21000, 40000, 10)
-        if all(port_free(p + off) for p in [DEFAULT_ZENOH_PORT, *DEFAULT_PORTS.values()]):
-            return off
-    pytest.skip("no free block of loopback ports")
+    try:
+        return free_port_offset(21000, 40000)
+    except LaunchError:
+        pytest.skip("no free block of loopback ports")
 
 
 def _instances(url: str) -> list[dict]:

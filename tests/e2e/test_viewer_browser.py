@@ -4,7 +4,6 @@ changes while map states stream in over a real Zenoh session."""
 from __future__ import annotations
 
 import importlib.util
-import socket
 import threading
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 
+from contextnav.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.geometry import camera_pose
@@ -24,12 +24,6 @@ ARTIFACTS = Path(__file__).parents[2] / "artifacts"
 _spec = importlib.util.spec_from_file_location("e2e_browser", Path(__file__).with_name("browser.py"))
 browser = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(browser)
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _state(step: int, x: float) -> tuple[m.MapState, dict[str, np.ndarray]]:
@@ -51,13 +45,13 @@ def _state(step: int, x: float) -> tuple[m.MapState, dict[str, np.ndarray]]:
 
 
 def test_viewer_page_connects_and_canvas_changes():
-    endpoint = f"tcp/127.0.0.1:{_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     hub_bus = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "viewer").open()
     pub_bus = Bus(BusSettings(mode="peer", connect=[endpoint], listen=[]), "mapping").open()
     hub = ViewerHub(hub_bus, max_hz=10).start()
     app = FastAPI()
     app.include_router(viewer_router(hub, "viewbot"))
-    port = _port()
+    port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     th = threading.Thread(target=server.run, daemon=True)
     th.start()

@@ -5,7 +5,6 @@ artifacts/viewer-episode.png."""
 from __future__ import annotations
 
 import importlib.util
-import random
 import threading
 import time
 from pathlib import Path
@@ -13,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, port_free
+from contextnav.launcher import Launcher, LaunchError, free_port_offset
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
 pytestmark = pytest.mark.timeout(420)
@@ -25,11 +24,10 @@ _spec.loader.exec_module(browser)
 
 
 def _offset() -> int:
-    for _ in range(50):
-        off = random.randrange(41000, 56000, 10)
-        if all(port_free(p + off) for p in [DEFAULT_ZENOH_PORT, *DEFAULT_PORTS.values()]):
-            return off
-    pytest.skip("no free block of loopback ports")
+    try:
+        return free_port_offset(41000, 56000)
+    except LaunchError:
+        pytest.skip("no free block of loopback ports")
 
 
 def test_viewer_follows_a_live_episode(tmp_path):
