@@ -1,9 +1,9 @@
 """Load: 4 robots at once through one perception and one mapping server (real processes on loopback).
 
-Four runner threads (``bench.closed_loop.run``, one robot namespace each) drive two short episodes each
-on one supervised stack, while a fifth robot key is flooded with frames as fast as this process can send
-them (a camera far faster than the services), so the frame queues' bounds have to act. The test's own
-Zenoh session counts every action and goal on the bus: each step
+Four runner threads (``bench.closed_loop.run``, one robot namespace each) drive short episodes on one
+supervised stack in two rounds: a clean one, then one while a fifth robot key is flooded with frames as
+fast as this process can send them (a camera far faster than the services), so the frame queues' bounds
+have to act. The test's own Zenoh session counts every action and goal on the bus: each step
 of each episode must have exactly one action (none lost, none twice), every posted goal must have been
 announced, the simulator must have dropped no action as late or early, and the services' frame queues
 stay bounded (perception keeps the latest frame per robot; mapping a bounded drop-oldest queue). The
@@ -37,7 +37,7 @@ faults = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(faults)
 
 ROBOTS = 4
-PER_ROBOT = 2
+PER_ROBOT = 2           # one episode per robot and round
 MAX_STEPS = 25
 FLOOD = "load-flood"
 FLOOD_S = 4.0          # the flood lasts this long (or 5000 frames)
@@ -71,6 +71,28 @@ def _metric(text: str, name: str) -> dict[str, float]:
     return out
 
 
+def _counters(launcher: Any) -> dict[str, Any]:
+    """Dropped-frame counters of the stack now: perception's replaced frames per robot, the bus queues'
+    drops per service, and the subscriber queue depth (a gauge) per service."""
+    import json
+
+    urls = launcher.stack.urls()
+    perc = json.loads(httpx.get(f"{urls['perception']}/health", timeout=5).json()["details"]["robots"])
+    out: dict[str, Any] = {"replaced": {r: c.get("replaced", 0) for r, c in perc.items()}, "bus_dropped": {},
+                           "depth": {}}
+    for svc in ("perception", "mapping", "planner"):
+        text = httpx.get(f"{urls[svc]}/metrics", timeout=5).text
+        out["bus_dropped"][svc] = sum(_metric(text, "cnav_bus_dropped_total").values())
+        out["depth"][svc] = max(_metric(text, "cnav_bus_queue_depth").values() or [0.0])
+    return out
+
+
+def _delta(after: dict[str, Any], before: dict[str, Any]) -> dict[str, Any]:
+    return {"replaced": {r: v - before["replaced"].get(r, 0) for r, v in after["replaced"].items()},
+            "bus_dropped": {s: v - before["bus_dropped"].get(s, 0) for s, v in after["bus_dropped"].items()},
+            "depth": after["depth"]}
+
+
 def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> None:
     launcher, ep = faults.start_stack(tmp_path / "run")
     bus = Bus(BusSettings(mode="client", connect=[ep.zenoh_endpoint]), "load-watch").open()
@@ -79,38 +101,57 @@ def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> Non
         goals = bus.subscribe(all_robots("goal"), m.ActiveGoal, maxsize=100_000)
         ids = faults.generate(ep, "load", ROBOTS * PER_ROBOT, MAX_STEPS)
         outs = [tmp_path / f"results-{k}.jsonl" for k in range(ROBOTS)]
-        summaries: dict[int, Any] = {}
-
-        def drive(k: int) -> None:
-            summaries[k] = run("load", ROBOTS * PER_ROBOT, 0, "contextnav", [], outs[k], ep, robot=f"load-{k}",
-                               log=lambda s: None, only=ids[k * PER_ROBOT:(k + 1) * PER_ROBOT], stall_s=STALL_S)
-
-        t0 = time.monotonic()
-        threads = [threading.Thread(target=drive, args=(k,), daemon=True) for k in range(ROBOTS)]
-        stop, sent = threading.Event(), [0]
-        flooder = threading.Thread(target=flood, args=(bus, stop, sent), daemon=True)
-        flooder.start()
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join(300)
-        wall = time.monotonic() - t0
-        stop.set()
-        flooder.join(10)
-        assert not any(t.is_alive() for t in threads), faults.logs(launcher.run_dir)
-        time.sleep(0.5)    # the last actions and goal ends are in flight
+        summaries: dict[tuple[int, int], Any] = {}
         seen_actions: dict[tuple[str, str], Counter] = defaultdict(Counter)
-        while (got := actions.get_nowait()) is not None:
-            seen_actions[(got.msg.robot, got.msg.episode_id)][got.msg.step] += 1
         seen_goals: dict[str, list[bool]] = defaultdict(list)
-        while (got := goals.get_nowait()) is not None:
-            seen_goals[got.msg.goal_id].append(got.msg.active)
+
+        def drive(k: int, rnd: int) -> None:
+            summaries[(k, rnd)] = run("load", ROBOTS * PER_ROBOT, 0, "contextnav", [], outs[k], ep,
+                                      robot=f"load-{k}", log=lambda s: None, only=[ids[k * PER_ROBOT + rnd]],
+                                      stall_s=STALL_S)
+
+        for rnd, flooding in enumerate((False, True)):
+            before = _counters(launcher)
+            t0 = time.monotonic()
+            threads = [threading.Thread(target=drive, args=(k, rnd), daemon=True) for k in range(ROBOTS)]
+            stop, sent = threading.Event(), [0]
+            flooder = threading.Thread(target=flood, args=(bus, stop, sent), daemon=True)
+            if flooding:
+                flooder.start()
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(300)
+            wall = time.monotonic() - t0
+            stop.set()
+            if flooding:
+                flooder.join(10)
+            assert not any(t.is_alive() for t in threads), faults.logs(launcher.run_dir)
+            time.sleep(0.5)    # the last actions and goal ends are in flight
+            while (got := actions.get_nowait()) is not None:
+                seen_actions[(got.msg.robot, got.msg.episode_id)][got.msg.step] += 1
+            while (got := goals.get_nowait()) is not None:
+                seen_goals[got.msg.goal_id].append(got.msg.active)
+            d = _delta(_counters(launcher), before)
+            rows = [r for out in outs for r in read_results(out)
+                    if r["episode_id"] in {ids[k * PER_ROBOT + rnd] for k in range(ROBOTS)}]
+            steps = sum(r["steps"] for r in rows)
+            resent = {r["episode_id"]: r["frames_resent"] for r in rows if r["frames_resent"]}
+            robots_replaced = {r: v for r, v in d["replaced"].items() if r.startswith("load-") and r != FLOOD}
+            print(f"\nround {rnd + 1} ({'flood of ' + str(sent[0]) + ' frames on ' + FLOOD if flooding else 'clean'}): "
+                  f"4 robots, {steps} steps in {wall:.1f} s ({steps / wall:.1f} steps/s); robot frames re-sent "
+                  f"after a stall {resent or 0}; perception replaced: robots {sum(robots_replaced.values())}, "
+                  f"flood {d['replaced'].get(FLOOD, 0)}; bus queue drops {d['bus_dropped']}; "
+                  f"queue depth now {d['depth']}")
+            assert all(v <= 256 for v in d["depth"].values()), d
+            assert all(v == 0 for v in robots_replaced.values()), robots_replaced
+            if flooding:   # the bounds acted
+                assert d["replaced"].get(FLOOD, 0) + d["bus_dropped"]["perception"] + d["bus_dropped"]["mapping"] > 0
         assert actions.counts.dropped == 0 and goals.counts.dropped == 0
         # Every episode completed, once.
         rows = [r for out in outs for r in read_results(out)]
         assert sorted(r["episode_id"] for r in rows) == sorted(ids), [s.get("errors") for s in summaries.values()]
         assert all(not s["errors"] for s in summaries.values())
-        steps = 0
         for r in rows:
             robot = f"load-{ids.index(r['episode_id']) // PER_ROBOT}"
             per_step = seen_actions[(robot, r["episode_id"])]
@@ -119,36 +160,14 @@ def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> Non
             # The goal was announced (active) and its end too.
             assert True in seen_goals[r["goal_id"]] and False in seen_goals[r["goal_id"]], r["goal_id"]
             assert r["attempts"] == 1
-            steps += r["steps"]
         sim = httpx.get(f"{ep.sim_url}/health", timeout=5).json()["details"]
         dropped_actions = sim.get("actions_dropped", "0")
         assert not any(k in dropped_actions for k in ("late", "early", "other_episode")), dropped_actions
-        # Frame queues: perception replaces an unprocessed frame by the newer one (counted), mapping's
-        # subscription is bounded and drops the oldest (counted in cnav_bus_dropped_total).
-        import json
-
-        perc = json.loads(httpx.get(f"{launcher.stack.urls()['perception']}/health", timeout=5)
-                          .json()["details"]["robots"])
-        replaced = {r: c.get("replaced", 0) for r, c in perc.items() if r.startswith("load-")}
-        assert len(replaced) == ROBOTS + 1
-        bus_dropped = {}
-        depth = {}
-        for svc in ("perception", "mapping", "planner"):
-            text = httpx.get(f"{launcher.stack.urls()[svc]}/metrics", timeout=5).text
-            bus_dropped[svc] = sum(_metric(text, "cnav_bus_dropped_total").values())
-            depth[svc] = max(_metric(text, "cnav_bus_queue_depth").values() or [0.0])
         mapping_robots = httpx.get(f"{launcher.stack.urls()['mapping']}/robots", timeout=5).json()
-        resent = {r["episode_id"]: r["frames_resent"] for r in rows if r["frames_resent"]}
-        print(f"\n4 robots x {PER_ROBOT} episodes, {steps} steps in {wall:.1f} s ({steps / wall:.1f} steps/s); "
-              f"actions seen {sum(sum(c.values()) for c in seen_actions.values())}, goals {len(seen_goals)}; "
-              f"robot frames re-sent after a stall: {resent or 0}")
-        print(f"flood: {sent[0]} frames sent on {FLOOD}; dropped frames: perception replaced {replaced}; "
-              f"bus queue drops {bus_dropped}; queue depth now {depth}; sim dropped actions {dropped_actions}")
-        print(f"mapping drops per robot: { {r['robot']: r.get('drops') for r in _robots(mapping_robots)} }")
-        assert all(d <= 256 for d in depth.values()), depth
-        # The bounds acted on the flood alone: the robots' own frames were never replaced or dropped.
-        assert replaced[FLOOD] + bus_dropped["perception"] + bus_dropped["mapping"] > 0
-        assert all(v == 0 for r, v in replaced.items() if r != FLOOD), replaced
+        print(f"actions seen {sum(sum(c.values()) for c in seen_actions.values())} for "
+              f"{sum(r['steps'] for r in rows)} steps; goals announced {len(seen_goals)}; sim dropped actions "
+              f"{dropped_actions}; mapping drops per robot "
+              f"{ {r['robot']: r.get('drops') for r in _robots(mapping_robots)} }")
     finally:
         bus.close()
         launcher.down()
