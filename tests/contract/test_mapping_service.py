@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import socket
 import time
 
 import numpy as np
@@ -11,6 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from bench.mapping import BoxBuilding, make_detections, make_frame
+from contextnav.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
 from services.common.messages import ActiveGoal, DepthEncoding, MapLayer, MapState, ParsedGoal
@@ -20,15 +20,9 @@ from services.mapping.settings import Settings
 pytestmark = pytest.mark.timeout(120)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def stack():
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     settings = Settings(http_port=0, robot="r0", layer_rate_hz=20.0, depth_stride_px=2, wall_stride_px=2)
     app = build_app(settings, BusSettings(mode="peer", listen=[endpoint], connect=[]))
     with TestClient(app) as client:

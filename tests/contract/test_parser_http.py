@@ -4,7 +4,6 @@ service started as a real process on loopback."""
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -13,6 +12,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
+from contextnav.launcher import free_port
 from services.common.messages import ParsedGoal
 from services.llm_parser.service import build_app
 from services.llm_parser.settings import Settings
@@ -79,15 +79,9 @@ def test_token_required_when_configured() -> None:
         assert c.get("/health").status_code == 200
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.timeout(90)
 def test_service_as_a_process() -> None:
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "CNAV_LLM_PARSER_HTTP_PORT": str(port), "CNAV_LLM_PARSER_CONNECT_BUS": "0"}
     proc = subprocess.Popen([sys.executable, "-m", "contextnav.cli", "serve", "llm_parser"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -20,6 +19,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from contextnav.launcher import free_port
 from services.common.messages import ParsedGoal
 from services.llm_parser.backends.llm import LLMParser
 from services.llm_parser.goal_text import GoalText
@@ -41,15 +41,9 @@ pytestmark = [
 ]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory):
-    port = _free_port()
+    port = free_port()
     # The server logs a lot while loading; a file (not a pipe nobody drains) keeps it from blocking.
     log_path = tmp_path_factory.mktemp("llama") / "server.log"
     log = open(log_path, "wb")  # noqa: SIM115 (closed in the fixture's finally)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import time
 
 import cv2
@@ -11,6 +10,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from contextnav.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.geometry import camera_pose
 from services.common.keys import Keys
@@ -32,12 +32,6 @@ from services.perception.settings import Settings
 
 pytestmark = pytest.mark.timeout(120)
 H, W = 240, 320
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _scene(colour: str, rgb_value: tuple[int, int, int]):
@@ -67,7 +61,7 @@ def _goal(robot, episode, target="sofa"):
 
 @pytest.fixture(scope="module")
 def stack():
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     settings = Settings(backend="sim", http_port=0, ring_size=4, sim_erosion_px=0, robot="perception0")
     app = build_app(settings, BusSettings(mode="peer", listen=[endpoint], connect=[]))

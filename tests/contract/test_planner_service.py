@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import time
 
 import httpx
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from contextnav.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
@@ -26,12 +26,6 @@ from services.planner.settings import Settings
 pytestmark = pytest.mark.timeout(120)
 
 GRID = m.GridInfo(origin_x_m=0.0, origin_y_m=0.0, cell_m=0.05, rows=80, cols=120)   # 4 m x 6 m room
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 GOAL = m.ParsedGoal(target="dresser", caption="the white dresser next to the bed",
@@ -69,7 +63,7 @@ def state(robot: str, ep: str, step: int, x: float, y: float, yaw: float, instan
 
 @pytest.fixture(scope="module")
 def stack():
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     bus = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "planner-test").open()
     calls: list = []
@@ -224,7 +218,7 @@ def test_verifies_with_vqa_approaches_and_stops(stack) -> None:
 
 
 def test_token_guards_mutating_routes() -> None:
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     bus = Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "tok").open()
     try:

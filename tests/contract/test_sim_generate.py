@@ -7,12 +7,12 @@ e.g. InstanceNav episodes at 0.25 m / 500 steps); the report draws walked paths 
 from __future__ import annotations
 
 import itertools
-import socket
 import time
 
 import pytest
 from fastapi.testclient import TestClient
 
+from contextnav.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
 from services.common.messages import Action, ActionType, EpisodeResult, Frame
@@ -23,15 +23,9 @@ from services.sim.settings import Settings
 pytestmark = pytest.mark.timeout(120)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def stack():
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     settings = Settings(http_port=0, width_px=64, height_px=48, robot="r0", api_token="s3cret")
     app = build_app(settings, BusSettings(mode="peer", listen=[endpoint], connect=[]), episodes=[])
     with TestClient(app) as client:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
 import pytest
 from fastapi.testclient import TestClient
 
+from contextnav.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.codec import depth_from_wire
 from services.common.keys import Keys
@@ -19,15 +19,9 @@ from services.sim.settings import Settings
 pytestmark = pytest.mark.timeout(120)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def stack():
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     eps = generate("coin-seen", 2, seed=31).episodes
     settings = Settings(http_port=0, width_px=96, height_px=72, robot="r0")
