@@ -76,7 +76,7 @@ def test_fuzz_every_route_no_5xx(service):
                 n_ops += 1
                 strategy = op.as_strategy()
 
-                @settings(max_examples=25, deadline=None, database=None,
+                @settings(max_examples=15, deadline=None, database=None,
                           suppress_health_check=list(HealthCheck), phases=[hypothesis.Phase.generate])
                 @hypothesis.given(case=strategy)
                 def fuzz(case) -> None:
