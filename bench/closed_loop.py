@@ -158,6 +158,11 @@ class EpisodeRunner:
         self._alive = self._bus.watch_alive(all_alive())
         self._stop = threading.Event()
         self._owners_seen: set[str] = set()     # episode owners with a live token when the attempt began
+        # The tokens' history arrives asynchronously: give it a moment, or the first attempt would not
+        # know that the planner and simulator have tokens to lose (a stack without tokens just waits).
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and not set(EPISODE_OWNERS) <= self.services_alive():
+            time.sleep(0.02)
 
     def close(self) -> None:
         self._stop.set()
