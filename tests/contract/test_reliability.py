@@ -8,7 +8,6 @@ looks like to the planner (the token vanishes with the session). Map states are 
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -19,7 +18,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import Launcher, Proc
+from contextnav.launcher import Launcher, Proc, free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys, all_alive, parse_alive
@@ -31,12 +30,6 @@ pytestmark = pytest.mark.timeout(120)
 GRID = m.GridInfo(origin_x_m=0.0, origin_y_m=0.0, cell_m=0.05, rows=80, cols=120)
 GOAL = m.ParsedGoal(target="dresser", caption="the dresser", context={"dresser": ["dresser"]})
 ENC = {"navigable": "zlib", "rooms": "zlib", "explored": "zlib"}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _arrays() -> dict[str, np.ndarray]:
@@ -64,7 +57,7 @@ class FakeService:
 
 @pytest.fixture()
 def stack():
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     # The test's session is the router (as in the stack): tokens of one client reach the others through it.
     bus = Bus(BusSettings(mode="router", listen=[endpoint], connect=[]), "reliability-test").open()
@@ -247,7 +240,7 @@ time.sleep(120)
 def test_a_kill_9_drops_the_liveliness_token_well_within_2s() -> None:
     """The mechanism behind degraded mode: a process killed with SIGKILL closes its TCP link, and the
     router withdraws its token. Measured over a few kills (printed), each must be far below 2 s."""
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = Bus(BusSettings(mode="router", listen=[endpoint], connect=[]), "latency-router").open()
     key = Keys("robot0").alive("mapping")
     watch = router.watch_alive(all_alive("mapping"))
