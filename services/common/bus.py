@@ -153,12 +153,19 @@ class Publisher:
 
 
 class _QueuedSamples:
-    """A Zenoh subscriber whose callback only copies samples into a bounded queue."""
+    """A Zenoh subscriber whose callback only copies samples into a bounded queue.
 
-    def __init__(self, session: zenoh.Session, key: str, maxsize: int, drop_oldest: bool):
+    ``per_key`` (with ``drop_oldest``) also bounds how many samples of one concrete key wait at once, so
+    on a wildcard subscription one flooding robot pushes out its own old frames, never another robot's.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, maxsize: int, drop_oldest: bool,
+                 per_key: int | None = None):
         self.key = key
         self.maxsize = maxsize
         self.drop_oldest = drop_oldest
+        self.per_key = per_key
+        self._per_key_n: dict[str, int] = {}
         self.counts = Counts()
         self._q: deque[tuple[str, bytes, float]] = deque()
         self._cv = threading.Condition()
@@ -169,16 +176,33 @@ class _QueuedSamples:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on a Zenoh thread: copy and hand over, nothing else.
-        item = (str(sample.key_expr), sample.payload.to_bytes(), time.time())
+        key = str(sample.key_expr)
+        item = (key, sample.payload.to_bytes(), time.time())
         with self._cv:
-            if len(self._q) >= self.maxsize:
+            if self.per_key and self.drop_oldest and self._per_key_n.get(key, 0) >= self.per_key:
+                for i, old in enumerate(self._q):  # short queue: a scan is cheap
+                    if old[0] == key:
+                        del self._q[i]
+                        self._forget(key)
+                        break
+                self.counts.dropped += 1
+                self._m_drop.inc()
+            elif len(self._q) >= self.maxsize:
                 self.counts.dropped += 1
                 self._m_drop.inc()
                 if not self.drop_oldest:
                     return
-                self._q.popleft()
+                self._forget(self._q.popleft()[0])
             self._q.append(item)
+            self._per_key_n[key] = self._per_key_n.get(key, 0) + 1
             self._cv.notify()
+
+    def _forget(self, key: str) -> None:
+        n = self._per_key_n.get(key, 0) - 1
+        if n > 0:
+            self._per_key_n[key] = n
+        else:
+            self._per_key_n.pop(key, None)
 
     def _pop(self, timeout_s: float | None) -> tuple[str, bytes, float] | None:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -189,6 +213,7 @@ class _QueuedSamples:
                     return None
                 self._cv.wait(remaining)
             item = self._q.popleft()
+            self._forget(item[0])
             self._m_depth.set(len(self._q))
             return item
 
@@ -221,9 +246,10 @@ class Subscription(_QueuedSamples, Generic[M]):
     queue should never see.
     """
 
-    def __init__(self, session: zenoh.Session, key: str, model: type[M], maxsize: int, drop_oldest: bool):
+    def __init__(self, session: zenoh.Session, key: str, model: type[M], maxsize: int, drop_oldest: bool,
+                 per_key: int | None = None):
         self.model = model
-        super().__init__(session, key, maxsize, drop_oldest)
+        super().__init__(session, key, maxsize, drop_oldest, per_key)
 
     def _decode(self, item: tuple[str, bytes, float]) -> Received[M] | None:
         key, payload, t = item
@@ -259,6 +285,7 @@ class Subscription(_QueuedSamples, Generic[M]):
         with self._cv:
             items = list(self._q)
             self._q.clear()
+            self._per_key_n.clear()
             self._m_depth.set(0)
         newest: dict[str, tuple[str, bytes, float]] = {}
         for it in items:
@@ -432,8 +459,10 @@ class Bus:
         ``False``: DROP (frames, map layers)."""
         return self._own(Publisher(self._s(), key, reliable))
 
-    def subscribe(self, key: str, model: type[M], maxsize: int = 64, drop_oldest: bool = False) -> Subscription[M]:
-        return self._own(Subscription(self._s(), key, model, maxsize, drop_oldest))
+    def subscribe(self, key: str, model: type[M], maxsize: int = 64, drop_oldest: bool = False,
+                  per_key: int | None = None) -> Subscription[M]:
+        """A typed subscription; ``per_key`` bounds the samples of one concrete key (robot) in the queue."""
+        return self._own(Subscription(self._s(), key, model, maxsize, drop_oldest, per_key))
 
     def subscribe_raw(self, key: str, maxsize: int = 1024, drop_oldest: bool = False) -> RawSubscription:
         return self._own(RawSubscription(self._s(), key, maxsize, drop_oldest))

@@ -50,7 +50,7 @@ class PerceptionBus:
 
     def __init__(self, bus: Bus, engine: PerceptionEngine, settings: Settings):
         self.bus, self.engine, self.s = bus, engine, settings
-        self.frames = bus.subscribe(all_robots("frames"), Frame, maxsize=16, drop_oldest=True)
+        self.frames = bus.subscribe(all_robots("frames"), Frame, maxsize=64, drop_oldest=True, per_key=2)
         self.goals = bus.subscribe(all_robots("goal"), ActiveGoal, maxsize=256, drop_oldest=False)
         self.truths = bus.subscribe(all_robots("sim/truth"), SimTruth, maxsize=64, drop_oldest=True) \
             if engine.backend.uses_truth else None
