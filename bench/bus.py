@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                 [[r["encoding"], r["bytes"], r["encode"]["median"], r["encode"]["p95"], r["decode"]["median"],
                   r["decode"]["p95"]] for r in codec]))
     lat = transport["one_way_latency_ms"]
-    print(f"\nZenoh loopback, two processes, reliable (BLOCK), raw payload")
+    print("\nZenoh loopback, two processes, reliable (BLOCK), raw payload")
     print(table(["metric", "value"], [
         ["one-way latency median ms", lat["median"]], ["one-way latency p95 ms", lat["p95"]],
         ["received / sent (paced)", f"{transport['latency_received']} / {transport['latency_sent']}"],
