@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import socket
 import time
 
 import numpy as np
 
 from bench.stats import summarize, table
+from contextnav.launcher import free_port
 
 
 def _frame(width: int, height: int, step: int = 0):
@@ -85,19 +85,13 @@ def _subscriber(endpoint: str, n_expected: int, out: "mp.Queue", timeout_s: floa
                  "dropped": sub.counts.dropped})
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _transport(width: int, height: int, n_latency: int, n_burst: int, rate_hz: float) -> dict:
     from services.common.bus import Bus, BusSettings
 
     ctx = mp.get_context("spawn")
     results = {}
     for phase, n, paced in (("latency", n_latency, True), ("throughput", n_burst, False)):
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
         with Bus(BusSettings(mode="peer", listen=[endpoint], connect=[]), "bench-pub") as bus:
             q: mp.Queue = ctx.Queue()
             proc = ctx.Process(target=_subscriber, args=(endpoint, n, q, 60.0), daemon=True)

@@ -202,32 +202,11 @@ class RunState:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
-def _free_base(n: int) -> int:
-    import socket
-
-    from contextnav.launcher import port_free
-
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n < 65000 and all(port_free(p) for p in range(base, base + n)):
-            return base
-    raise RuntimeError("no block of free loopback ports")
-
-
 def start_stack(plan: Plan, port_offset: int | None, say: Any):
     """A Launcher running the whole stack with the simulator empty (splits are added over HTTP)."""
-    from contextnav.launcher import Launcher
-    from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
+    from contextnav.launcher import Launcher, free_port_offset, stack_ports
 
-    if port_offset is None:
-        base = _free_base(len(DEFAULT_PORTS) + 1)
-        zport = base
-        ports = {name: base + 1 + k for k, name in enumerate(sorted(DEFAULT_PORTS))}
-    else:
-        zport = DEFAULT_ZENOH_PORT + port_offset
-        ports = {k: v + port_offset for k, v in DEFAULT_PORTS.items()}
+    zport, ports = stack_ports(free_port_offset() if port_offset is None else port_offset)
     env = {"CNAV_SIM_N": "0", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_RELIABLE_FRAMES": "true",
            "CNAV_SIM_WIDTH_PX": str(plan.width_px), "CNAV_SIM_HEIGHT_PX": str(plan.height_px),
            "CNAV_PLANNER_VIEWER": "false",

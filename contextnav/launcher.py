@@ -106,6 +106,11 @@ def free_port_offset(lo: int = 2000, hi: int = 50000, tries: int = 100) -> int:
     raise LaunchError(f"no free block of loopback ports with an offset in [{lo}, {hi})")
 
 
+def stack_ports(offset: int) -> tuple[int, dict[str, int]]:
+    """The router port and every service's HTTP port of a stack shifted by ``offset``."""
+    return DEFAULT_ZENOH_PORT + offset, {k: v + offset for k, v in DEFAULT_PORTS.items()}
+
+
 def _tcp_open(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.settimeout(0.3)

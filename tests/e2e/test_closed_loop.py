@@ -9,49 +9,25 @@ A second call resumes without re-running the stored episode.
 
 from __future__ import annotations
 
-import socket
 from pathlib import Path
 
 import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, read_results, run
-from contextnav.launcher import Launcher
+from contextnav.launcher import Launcher, free_port_offset, stack_ports
 
 pytestmark = [pytest.mark.timeout(420), pytest.mark.slow]
 EASY = "coin-seen-00003"
 
 
-def _free_block(n: int) -> int:
-    """A base port with ``n`` consecutive free ports after it."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n >= 65000:
-            continue
-        ok = True
-        for p in range(base, base + n):
-            with socket.socket() as t:
-                try:
-                    t.bind(("127.0.0.1", p))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError("no free port block")
-
-
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    base = _free_block(6)
-    ports = {"planner": base + 1, "sim": base + 2, "llm_parser": base + 3, "perception": base + 4,
-             "mapping": base + 5}
+    zport, ports = stack_ports(free_port_offset())
     run_dir = tmp_path_factory.mktemp("stack")
     env = {"CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_N": "4", "CNAV_SIM_SEED": "0",
            "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
-    launcher = Launcher(run_dir, base, ports, extra_env=env, health_timeout_s=180)
+    launcher = Launcher(run_dir, zport, ports, extra_env=env, health_timeout_s=180)
     launcher.up(progress=False)
     urls = launcher.stack.urls()
     try:

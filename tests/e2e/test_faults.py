@@ -10,7 +10,6 @@ serves both tests; tiny generated splits keep the episodes short (``max_steps`` 
 from __future__ import annotations
 
 import os
-import socket
 import threading
 import time
 from collections import Counter
@@ -21,7 +20,7 @@ import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, read_results, run
-from contextnav.launcher import Launcher
+from contextnav.launcher import Launcher, free_port_offset, stack_ports
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
@@ -32,33 +31,10 @@ SMALL = {"CNAV_SIM_WIDTH_PX": "160", "CNAV_SIM_HEIGHT_PX": "120", "CNAV_SIM_SPLI
          "CNAV_SIM_SEED": "0", "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
 
 
-def free_block(n: int) -> int:
-    """A base port with ``n`` consecutive free loopback ports after it."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n >= 65000:
-            continue
-        ok = True
-        for p in range(base, base + n):
-            with socket.socket() as t:
-                try:
-                    t.bind(("127.0.0.1", p))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    pytest.skip("no free block of loopback ports")
-
-
 def start_stack(run_dir: Path, extra_env: dict[str, str] | None = None) -> tuple[Launcher, Endpoints]:
     """A supervised stack on fresh loopback ports (the caller calls ``launcher.down()``)."""
-    base = free_block(6)
-    ports = {"planner": base + 1, "sim": base + 2, "llm_parser": base + 3, "perception": base + 4,
-             "mapping": base + 5}
-    launcher = Launcher(run_dir, base, ports, extra_env={**SMALL, **(extra_env or {})}, health_timeout_s=180,
+    zport, ports = stack_ports(free_port_offset())
+    launcher = Launcher(run_dir, zport, ports, extra_env={**SMALL, **(extra_env or {})}, health_timeout_s=180,
                         max_restarts=3)
     launcher.up(progress=False)
     launcher.supervise(say=lambda s: None)
