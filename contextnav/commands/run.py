@@ -56,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
     from bench.closed_loop import ABLATIONS, Endpoints, RunError
     from bench.closed_loop import run as run_loop
     from contextnav.cli import CliError
-    from contextnav.launcher import LaunchError, Launcher, Stack, _alive
-    from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT, LOOPBACK
+    from contextnav.launcher import Launcher, LaunchError, Stack, _alive, stack_ports
+    from services.common.settings import LOOPBACK
 
     ablations = sorted({a.strip() for item in args.ablation for a in item.split(",") if a.strip()})
     bad = [a for a in ablations if a not in ABLATIONS]
@@ -66,8 +66,7 @@ def run(args: argparse.Namespace) -> int:
     if args.n < 1:
         raise CliError("--n must be >= 1")
     say = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
-    ports = {k: v + args.port_offset for k, v in DEFAULT_PORTS.items()}
-    zport = DEFAULT_ZENOH_PORT + args.port_offset
+    zport, ports = stack_ports(args.port_offset)
     launcher = None
     stack = Stack.load(args.run_dir)
     if stack is not None and all(_alive(p.pid) for p in stack.procs):

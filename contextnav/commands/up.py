@@ -72,8 +72,7 @@ def _detach(args: argparse.Namespace) -> int:
 
 def run_up(args: argparse.Namespace) -> int:
     from contextnav.cli import CliError
-    from contextnav.launcher import START_ORDER, LaunchError, Launcher
-    from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
+    from contextnav.launcher import START_ORDER, Launcher, LaunchError, stack_ports
 
     if args.detach:
         return _detach(args)
@@ -83,8 +82,8 @@ def run_up(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt  # unwinds a start in progress through Launcher.up's clean-up
 
     signal.signal(signal.SIGTERM, _terminate)
-    ports = {k: v + args.port_offset for k, v in DEFAULT_PORTS.items()}
-    zport = args.zenoh_port or DEFAULT_ZENOH_PORT + args.port_offset
+    zport, ports = stack_ports(args.port_offset)
+    zport = args.zenoh_port or zport
     try:
         launcher = Launcher(args.run_dir, zport, ports, tuple(args.only or START_ORDER),
                             health_timeout_s=args.timeout)

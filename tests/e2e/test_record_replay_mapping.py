@@ -10,10 +10,9 @@ import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, LaunchError, free_port_offset
+from contextnav.launcher import Launcher, LaunchError, free_port_offset, stack_ports
 from contextnav.recording import read, record, replay
 from services.common.bus import Bus, BusSettings
-from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
 pytestmark = pytest.mark.timeout(420)
 ROBOT = "rec"
@@ -42,8 +41,7 @@ def _key(inst: dict) -> tuple:
 
 def test_replay_through_mapping_reproduces_the_instance_map(tmp_path):
     off = _offset()
-    ports = {k: v + off for k, v in DEFAULT_PORTS.items()}
-    live = Launcher(tmp_path / "live", DEFAULT_ZENOH_PORT + off, ports, extra_env=ENV)
+    live = Launcher(tmp_path / "live", *stack_ports(off), extra_env=ENV)
     mcap = tmp_path / "episode.mcap"
     try:
         live.up(progress=False)
@@ -69,7 +67,7 @@ def test_replay_through_mapping_reproduces_the_instance_map(tmp_path):
     assert f"cnav/{ROBOT}/frames" in topics and f"cnav/{ROBOT}/perception/detections" in topics
 
     off2 = _offset()
-    replayed = Launcher(tmp_path / "replay", DEFAULT_ZENOH_PORT + off2, {k: v + off2 for k, v in DEFAULT_PORTS.items()},
+    replayed = Launcher(tmp_path / "replay", *stack_ports(off2),
                         services=("mapping",), extra_env=ENV)
     try:
         replayed.up(progress=False)

@@ -12,8 +12,7 @@ from pathlib import Path
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, LaunchError, free_port_offset
-from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
+from contextnav.launcher import Launcher, LaunchError, free_port_offset, stack_ports
 
 pytestmark = pytest.mark.timeout(420)
 ARTIFACTS = Path(__file__).parents[2] / "artifacts"
@@ -35,7 +34,7 @@ def test_viewer_follows_a_live_episode(tmp_path):
     off = _offset()
     env = {"CNAV_SIM_WIDTH_PX": "320", "CNAV_SIM_HEIGHT_PX": "240", "CNAV_SIM_RELIABLE_FRAMES": "true",
            "CNAV_PLANNER_VIEWER": "true", "CNAV_PLANNER_VIEWER_HZ": "5"}
-    stack = Launcher(tmp_path / "run", DEFAULT_ZENOH_PORT + off, {k: v + off for k, v in DEFAULT_PORTS.items()},
+    stack = Launcher(tmp_path / "run", *stack_ports(off),
                      extra_env=env)
     result: dict = {}
     try:
