@@ -217,6 +217,15 @@ class _QueuedSamples:
             self._m_depth.set(len(self._q))
             return item
 
+    def discard(self) -> int:
+        """Empty the queue without decoding anything; returns how many samples were waiting."""
+        with self._cv:
+            n = len(self._q)
+            self._q.clear()
+            self._per_key_n.clear()
+            self._m_depth.set(0)
+        return n
+
     def __len__(self) -> int:
         return len(self._q)
 

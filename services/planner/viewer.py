@@ -141,6 +141,9 @@ class ViewerHub:
         self._goals = bus.subscribe(all_robots("goal"), ActiveGoal, maxsize=16)
         self._status = bus.subscribe(all_robots("status"), EpisodeStatus, maxsize=64, drop_oldest=True)
         self._worker = Worker("viewer-hub", self._pump)
+        # Browsers connected now: without any, frames are not decoded and layers not rendered (the
+        # trajectory, instances and state are still tracked so a late viewer sees the whole episode).
+        self.watchers = 0
 
     def start(self) -> "ViewerHub":
         self._worker.start()
@@ -185,9 +188,12 @@ class ViewerHub:
         for key, got in latest_state.items():
             busy = True
             self._on_state(robot_of(key), got.msg, got.arrays)
-        for key, got in self._frames.latest_per_key().items():
-            busy = True
-            self._on_frame(robot_of(key), got.msg, got.arrays)
+        if self.watchers == 0:
+            busy = self._frames.discard() > 0 or busy
+        else:
+            for key, got in self._frames.latest_per_key().items():
+                busy = True
+                self._on_frame(robot_of(key), got.msg, got.arrays)
         if not busy:
             time.sleep(0.02)
 
@@ -204,7 +210,7 @@ class ViewerHub:
             v.instances = [{"id": i.id, "category": i.category, "x": i.center_m[0], "y": i.center_m[1],
                             "z": i.center_m[2], "room": i.room_id, "views": i.n_views} for i in ms.instances]
             v.frontiers = [{"x": f.x_m, "y": f.y_m, "value": f.value, "size": f.size_cells} for f in ms.frontiers]
-            due = now - v.last_render_s >= 1.0 / self.max_hz
+            due = self.watchers > 0 and now - v.last_render_s >= 1.0 / self.max_hz
             if due:
                 v.grid = ms.grid.model_dump()
                 v.last_render_s = now
@@ -261,6 +267,7 @@ def viewer_router(hub: ViewerHub, default_robot: str) -> APIRouter:
     async def stream(ws: WebSocket, robot: str = Query(default=default_robot, max_length=64)) -> None:
         await ws.accept()
         sent = -2
+        hub.watchers += 1
         try:
             await ws.send_text(json.dumps({"type": "hello", "robot": robot, "robots": hub.robots()}))
             while True:
@@ -273,6 +280,8 @@ def viewer_router(hub: ViewerHub, default_robot: str) -> APIRouter:
                 await asyncio.sleep(1.0 / hub.max_hz)
         except (WebSocketDisconnect, RuntimeError):
             return
+        finally:
+            hub.watchers -= 1
 
     return router
 
