@@ -94,7 +94,11 @@ def append_result(path: Path, row: dict[str, Any]) -> None:
     """Append one line, flushed and fsynced before returning."""
     path.parent.mkdir(parents=True, exist_ok=True)
     # A file that does not end in a newline (a torn write) gets one first so lines never merge.
-    needs_nl = path.exists() and path.stat().st_size > 0 and path.read_bytes()[-1:] != b"\n"
+    needs_nl = False
+    if path.exists() and path.stat().st_size > 0:
+        with open(path, "rb") as tail:  # only the last byte, not the whole results file
+            tail.seek(-1, os.SEEK_END)
+            needs_nl = tail.read(1) != b"\n"
     with open(path, "a", encoding="utf-8") as fh:
         if needs_nl:
             fh.write("\n")
