@@ -268,7 +268,6 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
         say(f"resuming: {sum(len(ids[r.split]) for r in plan.configs) - total} episodes already in {results}")
     state = RunState()
     write_lock = threading.Lock()
-    inflight: dict[int, tuple[str, str]] = {}      # worker -> (robot, episode id) running now
     deadline = None if not budget_s else time.monotonic() + budget_s
 
     def worker(k: int) -> None:
@@ -293,7 +292,6 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
                     for old in runners.values():
                         old.close()
                     runners = {tag: EpisodeRunner(ep, robot, step_budget_s=step_budget_s, log=lambda s: None)}
-                inflight[k] = (robot, job.episode_id)
                 try:
                     res = runners[tag].run_one(job.episode_id, options_for(row.mode, row.ablations))
                 except Exception as exc:   # noqa: BLE001 - one failed episode must not end the worker
@@ -301,8 +299,6 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
                         state.errors.append(f"{tag} {job.episode_id}: {type(exc).__name__}: {exc}")
                         state.done += 1
                     continue
-                finally:
-                    inflight.pop(k, None)
                 try:
                     tr = http.get(f"{ep.sim_url}/episodes/{job.episode_id}/trajectory", params={"robot": robot})
                     points = tr.json()["points_xy_m"] if tr.status_code == 200 else None
@@ -318,6 +314,10 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
                 with state.lock:
                     state.done += 1
                     state.steps += int(res["steps"])
+                    if res.get("frames_resent"):
+                        state.resent_frames += int(res["frames_resent"])
+                        state.resent_log.append(f"{job.episode_id} ({tag}): {res['frames_resent']} frame(s) "
+                                                f"re-sent by the runner")
         finally:
             for r in runners.values():
                 r.close()
@@ -328,71 +328,15 @@ def run_jobs(plan: Plan, ep: Any, ids: dict[str, list[str]], results: Path, say:
     bar = Progress(total)
     for t in threads:
         t.start()
-    watch = StallWatch(ep.sim_url, ep.headers())
-    last_check = time.monotonic()
     while any(t.is_alive() for t in threads):
         live = _live_steps(probe) if probe is not None else state.steps
         extra = " ".join(x for x in (f"errors {len(state.errors)}" if state.errors else "",
-                                     f"re-sent frames {watch.resent}" if watch.resent else "") if x)
+                                     f"re-sent frames {state.resent_frames}" if state.resent_frames else "") if x)
         bar.update(state.done, max(live, state.steps), extra)
         time.sleep(1.0)
-        if time.monotonic() - last_check >= watch.every_s:
-            last_check = time.monotonic()
-            watch.check(dict(inflight.values()))
     bar.update(state.done, state.steps, force=True)
     bar.finish()
-    state.resent_frames = watch.resent
-    state.resent_log = watch.log
     return state
-
-
-class StallWatch:
-    """Re-sends the current frame of a robot whose episode has not advanced for ``stall_s`` seconds.
-
-    In a lock-step loop one message lost on the bus (seen here: the first frame of an episode, published
-    on a robot key the moment its publisher is declared) stalls the episode until the runner's deadline
-    (up to ``max_steps * step_budget`` seconds). The simulator's public ``POST /episodes/{id}/frame``
-    publishes the current frame again; the services drop it as a duplicate when nothing was lost. Every
-    re-send is counted and listed in the report.
-    """
-
-    def __init__(self, sim_url: str, headers: dict[str, str], stall_s: float = 20.0, every_s: float = 5.0,
-                 client: Any = None):
-        import httpx
-
-        self.sim_url, self.stall_s, self.every_s = sim_url, stall_s, every_s
-        self._http = client or httpx.Client(timeout=10.0, headers=headers)
-        self._seen: dict[tuple[str, str], tuple[int, float]] = {}
-        self.resent = 0
-        self.log: list[str] = []
-
-    def check(self, inflight: dict[str, str]) -> None:
-        """``inflight``: robot -> episode id of the episodes running now."""
-        import httpx
-
-        try:
-            robots = {r["robot"]: r for r in self._http.get(f"{self.sim_url}/robots").json()}
-        except (httpx.HTTPError, ValueError, KeyError, TypeError):
-            return
-        now = time.monotonic()
-        for robot, eid in inflight.items():
-            r = robots.get(robot)
-            if r is None or r.get("episode_id") != eid or r.get("done"):
-                continue
-            step = int(r.get("step", 0))
-            prev = self._seen.get((robot, eid))
-            if prev is None or prev[0] != step:
-                self._seen[(robot, eid)] = (step, now)
-                continue
-            if now - prev[1] >= self.stall_s:
-                try:
-                    self._http.post(f"{self.sim_url}/episodes/{eid}/frame", params={"robot": robot})
-                except httpx.HTTPError:
-                    continue
-                self.resent += 1
-                self.log.append(f"{eid} on {robot}: no progress at step {step} for {now - prev[1]:.0f} s; "
-                                f"frame re-sent")
-                self._seen[(robot, eid)] = (step, now)
 
 
 def _live_steps(probe: Any) -> int:
@@ -475,7 +419,7 @@ def run_all(args: argparse.Namespace) -> int:
     meta["run"] = {"wall_s": round(run_wall_s, 1), "total_wall_s": round(time.monotonic() - t0, 1),
                    "episodes_run_now": state.done, "steps_run_now": state.steps, "errors": state.errors,
                    "budget_min": plan.budget_min, "skipped_by_budget": state.skipped,
-                   "frames_resent_after_stall": state.resent_frames, "stalls": state.resent_log,
+                   "frames_resent": state.resent_frames, "stalls": state.resent_log,
                    "probe_malformed": probe.malformed}
     say("writing the report")
     report = write_report(plan, ids, results, steps, meta, args.trajectories)

@@ -5,6 +5,14 @@ queryables, liveliness tokens) and closes them in the right order (subscribers b
 avoids known hangs). Zenoh callbacks never decode, block or call Zenoh: they copy the payload into a
 bounded queue and return; decoding happens in the consumer's thread, where malformed payloads are
 dropped and counted.
+
+Delivery (docs/reliability.md): Zenoh silently drops a put made before a remote subscriber's declaration
+has reached the publisher. Three things close that gap. :meth:`Publisher.wait_matched` really waits for a
+matching subscriber; every publisher caches its newest sample(s) and every subscriber asks for that
+history at declaration and whenever a new publisher appears (``zenoh.ext`` advanced publisher and
+subscriber), so a late or restarted subscriber still gets the current goal, action or frame; and on
+reliable keys sequence numbers plus heartbeats let a subscriber re-fetch samples lost on the way (a router
+restart) from the publisher's cache, counting in ``cnav_bus_missed_total`` what could not be recovered.
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ from typing import Annotated, Any, Callable, Generic, Literal, TypeVar
 
 import numpy as np
 import zenoh
+import zenoh.ext as zext
 from prometheus_client import Counter, Gauge
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -37,6 +46,8 @@ BUS_RECEIVED = Counter("cnav_bus_received_total", "Messages received and decoded
 BUS_REJECTED = Counter("cnav_bus_rejected_total", "Malformed messages dropped", ["topic"])
 BUS_DROPPED = Counter("cnav_bus_dropped_total", "Messages dropped because a bounded queue was full", ["topic"])
 BUS_QUEUE = Gauge("cnav_bus_queue_depth", "Messages waiting in a subscriber queue", ["topic"])
+BUS_MISSED = Counter("cnav_bus_missed_total",
+                     "Reliable samples detected as missed and not recovered from the publisher's cache", ["topic"])
 
 
 def topic_of(key: str) -> str:
@@ -60,6 +71,17 @@ class BusSettings(BaseSettings):
     multicast: bool = Field(default=False, description="Multicast scouting (off: containers have none)")
     config_file: str | None = Field(default=None, description="A Zenoh JSON5 config file; fields above override")
     connect_timeout_s: float = Field(default=10.0, gt=0, description="How long to retry the first connect, s")
+    advanced: bool = Field(default=True, description=(
+        "Publish and subscribe through zenoh.ext's advanced publisher/subscriber: a late or restarted "
+        "subscriber gets each publisher's newest sample, and reliable samples lost on the way (a router "
+        "restart) are re-fetched from the publisher's cache; off: plain Zenoh publishers/subscribers"))
+    cache_samples: int = Field(default=4, ge=1, le=1024, description=(
+        "Samples of each reliable key a publisher keeps, and a (re)joining subscriber asks for: the most "
+        "that an outage (a router restart) can cost one key without loss; the lock-step loop has one in "
+        "flight per key. Lossy keys keep only the newest"))
+    heartbeat_s: float = Field(default=0.5, gt=0, description=(
+        "How often a reliable publisher announces its last sequence number (only when it changed), s: "
+        "bounds how late a subscriber notices that the last sample was lost"))
 
     @field_validator("connect", "listen", mode="before")
     @classmethod
@@ -102,54 +124,84 @@ class Counts:
     received: int = 0
     rejected: int = 0
     dropped: int = 0
+    missed: int = 0         # reliable samples lost on the way and no longer in the publisher's cache
     last_error: str = ""
 
 
 class Publisher:
-    """A declared publisher that sends typed messages."""
+    """A declared publisher that sends typed messages.
 
-    def __init__(self, session: zenoh.Session, key: str, reliable: bool):
+    With ``advanced`` (the default, :class:`BusSettings`) the data goes through a ``zenoh.ext`` advanced
+    publisher: it caches its newest samples (``cache_samples`` for reliable keys, one for lossy ones) so
+    that subscribers that join late or restart get the newest one, and reliable keys carry sequence
+    numbers and heartbeats so that a subscriber re-fetches what it missed. Matching is tracked by a
+    listener on a plain publisher of the same key (advanced publishers expose no matching status).
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, reliable: bool, settings: BusSettings | None = None):
+        settings = settings or BusSettings()
         self.key = key
         self.reliable = reliable
-        self._pub = session.declare_publisher(
-            key,
-            congestion_control=zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP,
-            priority=zenoh.Priority.DATA_HIGH if reliable else zenoh.Priority.DATA,
-        )
+        self.advanced = settings.advanced
+        cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+        prio = zenoh.Priority.DATA_HIGH if reliable else zenoh.Priority.DATA
+        self._matched = threading.Event()
+        self._plain = session.declare_publisher(key, congestion_control=cc, priority=prio)
+        # Declared before reading the status, so a subscriber that matches in between is not missed.
+        self._listener = self._plain.declare_matching_listener(self._on_matching)
+        if self._plain.matching_status.matching:
+            self._matched.set()
+        self._adv = None
+        if settings.advanced:
+            # Sequence numbers on every key (a cache needs them, or timestamps); heartbeats only where a
+            # lost last sample matters.
+            miss = zext.MissDetectionConfig(heartbeat=None,
+                                            sporadic_heartbeat=settings.heartbeat_s if reliable else None)
+            self._adv = zext.declare_advanced_publisher(
+                session, key, congestion_control=cc, priority=prio,
+                cache=zext.CacheConfig(settings.cache_samples if reliable else 1),
+                sample_miss_detection=miss, publisher_detection=True)
         self._metric = BUS_SENT.labels(topic_of(key))
         self.sent = 0
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        # Zenoh thread: flip the event only. ``bool(status)`` is always True (it is an object).
+        if status.matching:
+            self._matched.set()
+        else:
+            self._matched.clear()
 
     def put(self, msg: Message, arrays: dict[str, np.ndarray] | None = None,
             encodings: dict[str, Encoding] | None = None) -> int:
         """Encode and publish; returns the payload size in bytes."""
         payload = encode(msg, arrays, encodings)
-        self._pub.put(payload)
+        self.put_raw(payload)
         self.sent += 1
         self._metric.inc()
         return len(payload)
 
     def put_raw(self, payload: bytes) -> None:
         """Publish bytes as they are (tests and replay of recordings)."""
-        self._pub.put(payload)
+        (self._adv or self._plain).put(payload)
 
     @property
     def matched(self) -> bool:
-        return bool(self._pub.matching_status)
+        """True while at least one subscriber matches this key."""
+        return self._matched.is_set()
 
     def wait_matched(self, timeout_s: float = 5.0) -> bool:
-        """Wait until a subscriber matches: a put before that is silently lost (platform notes)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self._pub.matching_status:
-                return True
-            time.sleep(0.01)
-        return False
+        """Wait until a subscriber matches (a plain put before that is silently lost: platform notes);
+        False after ``timeout_s`` with none."""
+        return self._matched.wait(timeout_s)
 
     def close(self) -> None:
-        try:
-            self._pub.undeclare()
-        except zenoh.ZError:
-            pass
+        for res in (self._listener, self._adv, self._plain):
+            if res is None:
+                continue
+            try:
+                res.undeclare()
+            except zenoh.ZError:
+                pass
 
 
 class _QueuedSamples:
@@ -160,7 +212,8 @@ class _QueuedSamples:
     """
 
     def __init__(self, session: zenoh.Session, key: str, maxsize: int, drop_oldest: bool,
-                 per_key: int | None = None):
+                 per_key: int | None = None, settings: BusSettings | None = None, history: bool = True):
+        settings = settings or BusSettings()
         self.key = key
         self.maxsize = maxsize
         self.drop_oldest = drop_oldest
@@ -172,7 +225,29 @@ class _QueuedSamples:
         topic = topic_of(key)
         self._m_recv, self._m_rej = BUS_RECEIVED.labels(topic), BUS_REJECTED.labels(topic)
         self._m_drop, self._m_depth = BUS_DROPPED.labels(topic), BUS_QUEUE.labels(topic)
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        self._m_miss = BUS_MISSED.labels(topic)
+        self._miss_listener = None
+        if settings.advanced:
+            # History: the newest samples of every matching publisher, asked for at declaration and
+            # again whenever a publisher appears (or re-appears after a router restart), which also covers
+            # a first put made before this subscriber's declaration reached it. Measured (zenoh 1.10): this
+            # re-detection, not the heartbeat, is what brings back samples lost in an outage, so its depth
+            # is the cache's. Gaps it cannot fill are reported by the miss listener and counted.
+            reliable = not is_lossy(key)
+            depth = settings.cache_samples if reliable else 1
+            self._sub = zext.declare_advanced_subscriber(
+                session, key, self._on_sample,
+                history=zext.HistoryConfig(detect_late_publishers=True, max_samples=depth) if history else None,
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if reliable else None)
+            if reliable:
+                self._miss_listener = self._sub.sample_miss_listener(self._on_miss)
+        else:
+            self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_miss(self, miss: zext.Miss) -> None:
+        with self._cv:
+            self.counts.missed += miss.nb
+        self._m_miss.inc(miss.nb)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on a Zenoh thread: copy and hand over, nothing else.
@@ -230,10 +305,13 @@ class _QueuedSamples:
         return len(self._q)
 
     def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except zenoh.ZError:
-            pass
+        for res in (self._miss_listener, self._sub):
+            if res is None:
+                continue
+            try:
+                res.undeclare()
+            except zenoh.ZError:
+                pass
 
 
 class RawSubscription(_QueuedSamples):
@@ -256,9 +334,9 @@ class Subscription(_QueuedSamples, Generic[M]):
     """
 
     def __init__(self, session: zenoh.Session, key: str, model: type[M], maxsize: int, drop_oldest: bool,
-                 per_key: int | None = None):
+                 per_key: int | None = None, settings: BusSettings | None = None):
         self.model = model
-        super().__init__(session, key, maxsize, drop_oldest, per_key)
+        super().__init__(session, key, maxsize, drop_oldest, per_key, settings)
 
     def _decode(self, item: tuple[str, bytes, float]) -> Received[M] | None:
         key, payload, t = item
@@ -466,15 +544,18 @@ class Bus:
     def publisher(self, key: str, reliable: bool = True) -> Publisher:
         """``reliable=True``: BLOCK congestion control (actions, goals, status, map state);
         ``False``: DROP (frames, map layers)."""
-        return self._own(Publisher(self._s(), key, reliable))
+        return self._own(Publisher(self._s(), key, reliable, self.settings))
 
     def subscribe(self, key: str, model: type[M], maxsize: int = 64, drop_oldest: bool = False,
                   per_key: int | None = None) -> Subscription[M]:
         """A typed subscription; ``per_key`` bounds the samples of one concrete key (robot) in the queue."""
-        return self._own(Subscription(self._s(), key, model, maxsize, drop_oldest, per_key))
+        return self._own(Subscription(self._s(), key, model, maxsize, drop_oldest, per_key, self.settings))
 
-    def subscribe_raw(self, key: str, maxsize: int = 1024, drop_oldest: bool = False) -> RawSubscription:
-        return self._own(RawSubscription(self._s(), key, maxsize, drop_oldest))
+    def subscribe_raw(self, key: str, maxsize: int = 1024, drop_oldest: bool = False,
+                      history: bool = False) -> RawSubscription:
+        """Undecoded samples. No history by default: a recorder keeps what was published while it ran,
+        not the newest samples from before it started."""
+        return self._own(RawSubscription(self._s(), key, maxsize, drop_oldest, None, self.settings, history))
 
     def queryable(self, key: str, model: type[M], handler: Callable[..., tuple[Message, dict | None]],
                   workers: int = 1) -> QueryableServer[M]:

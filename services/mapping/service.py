@@ -54,9 +54,9 @@ class MappingService:
         self._last_layers: dict[str, tuple[float, int]] = {}
         self._reported = {r: 0 for r in DROP_REASONS}
         self.subs: list[tuple[Subscription, object]] = [
-            (bus.subscribe(all_robots("goal"), ActiveGoal, maxsize=64), self._on_goal),
+            (bus.subscribe(all_robots("goal"), ActiveGoal, maxsize=256), self._on_goal),
             (bus.subscribe(all_robots("frames"), Frame, maxsize=64, drop_oldest=True, per_key=8), self._on_frame),
-            (bus.subscribe(all_robots("perception/detections"), Detections, maxsize=32), self._on_detections),
+            (bus.subscribe(all_robots("perception/detections"), Detections, maxsize=256), self._on_detections),
         ]
         self.worker = Worker("mapping", self._step)
 

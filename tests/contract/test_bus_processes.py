@@ -6,7 +6,6 @@ import json
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -48,13 +47,16 @@ def _exchange(bus: Bus, msg: m.Message, arrays: dict, subs: dict, pubs: dict) ->
     return got.msg, got.arrays
 
 
-def _setup(bus: Bus):
-    subs = {t.__name__: bus.subscribe(f"cnav/r0/echo/{t.__name__}", t, maxsize=64) for t in m.ALL_MESSAGES}
-    pubs = {t.__name__: bus.publisher(f"cnav/r0/test/{t.__name__}") for t in m.ALL_MESSAGES}
+@pytest.fixture(scope="module")
+def channels(peer_bus):
+    """One set of subscriptions and publishers for the module: a subscription declared later would also
+    receive the echo peer's newest earlier echo (bus history), which is not what these tests exchange.
+    The echo peer's own publishers cache what they send, so an echo put before our subscription reached
+    the peer still arrives: no pause needed before the first exchange."""
+    subs = {t.__name__: peer_bus.subscribe(f"cnav/r0/echo/{t.__name__}", t, maxsize=64) for t in m.ALL_MESSAGES}
+    pubs = {t.__name__: peer_bus.publisher(f"cnav/r0/test/{t.__name__}") for t in m.ALL_MESSAGES}
     for p in pubs.values():
         assert p.wait_matched(10), f"no subscriber matched {p.key}"
-    # Our echo subscribers must be known to the peer too before it publishes back.
-    time.sleep(0.5)
     return subs, pubs
 
 
@@ -63,8 +65,8 @@ def _counts(bus: Bus) -> dict[str, int]:
     return {k: int(v) for k, v in reply.details.items()}
 
 
-def test_every_message_crosses_processes(peer_bus, samples):
-    subs, pubs = _setup(peer_bus)
+def test_every_message_crosses_processes(peer_bus, channels, samples):
+    subs, pubs = channels
     for msg, arrays in samples:
         back, barrays = _exchange(peer_bus, msg, arrays, subs, pubs)
         assert back == msg
@@ -72,8 +74,8 @@ def test_every_message_crosses_processes(peer_bus, samples):
             np.testing.assert_array_equal(barrays[k], v)
 
 
-def test_malformed_payloads_dropped_counted_and_peer_keeps_running(peer_bus, samples):
-    subs, pubs = _setup(peer_bus)
+def test_malformed_payloads_dropped_counted_and_peer_keeps_running(peer_bus, channels, samples):
+    subs, pubs = channels
     frame, arrays = samples[0]
     good = encode(frame, arrays)
     hlen = struct.unpack_from("<I", good, 5)[0]

@@ -18,7 +18,7 @@ import cv2
 import pytest
 
 from bench.closed_loop import read_results
-from bench.report import Progress, StallWatch
+from bench.report import Progress
 from bench.report_plan import ROW_KEYS, capped, configs_of, generate_request, select_rows
 from bench.report_probe import LoopProbe, StepRecord, header_of, latency_samples
 from bench.report_write import choose_trajectories, row_summary
@@ -167,28 +167,3 @@ def test_row_summary_trajectory_choice_and_progress() -> None:
         assert "0/4 episodes" in bar.line(0, 0) and "ETA --:--" in bar.line(0, 0)
         assert "2/4 episodes" in bar.line(2, 100) and "ETA" in bar.line(2, 100)
         bar.update(2, 100)
-
-
-def test_stall_watch_resends_the_frame_of_a_stuck_episode() -> None:
-    import httpx
-
-    robots = {"r0": {"robot": "r0", "episode_id": "e1", "step": 0, "done": False},
-              "r1": {"robot": "r1", "episode_id": "e2", "step": 5, "done": False}}
-    posts: list[str] = []
-
-    def handler(req: httpx.Request) -> httpx.Response:
-        if req.method == "GET" and req.url.path == "/robots":
-            return httpx.Response(200, json=list(robots.values()))
-        posts.append(f"{req.url.path}?{req.url.query.decode()}")
-        return httpx.Response(200, json={})
-
-    client = httpx.Client(transport=httpx.MockTransport(handler), base_url="http://sim")
-    watch = StallWatch("http://sim", {}, stall_s=0.0, client=client)
-    watch.check({"r0": "e1", "r1": "e2"})           # first sight: nothing to re-send
-    assert posts == []
-    robots["r1"]["step"] = 6                        # r1 advances, r0 does not
-    watch.check({"r0": "e1", "r1": "e2"})
-    assert posts == ["/episodes/e1/frame?robot=r0"] and watch.resent == 1 and "e1 on r0" in watch.log[0]
-    robots["r0"]["done"] = True                     # an ended episode is left alone
-    watch.check({"r0": "e1"})
-    assert watch.resent == 1

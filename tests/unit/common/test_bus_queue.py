@@ -25,6 +25,15 @@ def _act(robot: str, step: int) -> Action:
     return Action(episode_id="e", step=step, robot=robot, action="forward")
 
 
+def _wait_accounted(sub, n: int, timeout_s: float = 10.0) -> None:
+    """Wait until all ``n`` published samples are either queued or counted as dropped (each arrival is
+    one or the other), instead of sleeping and hoping."""
+    deadline = time.monotonic() + timeout_s
+    while len(sub) + sub.counts.dropped < n:
+        assert time.monotonic() < deadline, f"only {len(sub) + sub.counts.dropped} of {n} samples arrived"
+        time.sleep(0.01)
+
+
 def test_per_key_limit_protects_other_keys():
     a, b = _pair()
     try:
@@ -35,7 +44,7 @@ def test_per_key_limit_protects_other_keys():
         quiet.put(_act("quiet", 0))
         for i in range(200):
             noisy.put(_act("noisy", i))
-        time.sleep(0.5)
+        _wait_accounted(sub, 201)
         got = []
         while (r := sub.get_nowait()) is not None:
             got.append((r.msg.robot, r.msg.step))
@@ -58,7 +67,7 @@ def test_without_per_key_a_flood_evicts_everyone():
         quiet.put(_act("quiet", 0))
         for i in range(200):
             noisy.put(_act("noisy", i))
-        time.sleep(0.5)
+        _wait_accounted(sub, 201)
         robots = set()
         while (r := sub.get_nowait()) is not None:
             robots.add(r.msg.robot)
