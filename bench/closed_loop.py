@@ -113,10 +113,13 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     outcomes: dict[str, int] = {}
     for r in rows:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    from bench.attribution import cause_table
+
     steps = sum(int(r.get("steps", 0)) for r in rows)
     wall = sum(float(r.get("wall_s", 0.0)) for r in rows)
     return {"episodes": n, "sr": (sum(bool(r["success"]) for r in rows) / n) if n else 0.0,
             "spl": (sum(float(r["spl"]) for r in rows) / n) if n else 0.0, "outcomes": outcomes,
+            "causes": cause_table(rows),
             "steps_per_s": steps / wall if wall > 0 else 0.0, "steps": steps, "wall_s": wall}
 
 
@@ -355,12 +358,30 @@ class EpisodeRunner:
             if planner.get("result") is not None or status.status_code != 200:
                 break
             time.sleep(0.05)
-        return {**result, "wall_s": wall, "goal_id": goal_id, "target": info.get("target"),
+        why = self._attribute(episode_id, result, planner)
+        return {**result, "wall_s": wall, "goal_id": goal_id, "target": info.get("target"), **why,
                 "planner_state": planner.get("state"), "planner_reason": planner.get("reason"),
                 "rejections": len(planner.get("rejections") or []), "vqa_calls": planner.get("vqa_calls", 0),
                 "degraded_spells": spells, "degraded_s": round(degraded_s, 3),
                 "degraded_services": sorted(missing_seen), "frames_resent": resent,
                 "map_restarts": planner.get("map_restarts", 0)}
+
+    def _attribute(self, episode_id: str, result: dict[str, Any], planner: dict[str, Any]) -> dict[str, Any]:
+        """The failure cause from the simulator's truth and the planner's record (bench.attribution)."""
+        from bench.attribution import attribute
+
+        try:
+            r = self._http.get(f"{self.ep.sim_url}/episodes/{episode_id}/truth", params={"robot": self.robot},
+                               timeout=10.0)
+            truth = r.json() if r.status_code == 200 else None
+        except (httpx.HTTPError, ValueError):
+            truth = None
+        if truth is None or not planner:
+            return {"cause": None if result.get("success") else "unattributed", "cause_detail": "no truth or "
+                    "planner record", "ending": str(result.get("outcome"))}
+        why = attribute(result, truth, planner)
+        return {"cause": why["cause"], "cause_detail": why["detail"], "ending": why["ending"],
+                "candidates": why["candidates"], "target_seen_steps": truth.get("target_seen_steps", 0)}
 
     def _check_goal(self, goal_id: str) -> None:
         """Interrupted if the planner no longer knows the goal (it was restarted between two looks)."""
@@ -408,8 +429,9 @@ def run(split: str, n: int, seed: int, mode: str, ablations: list[str], out: Pat
                         "options": options.model_dump(mode="json")})
             append_result(out, row)
             done.add(eid)
+            why = f" cause={row['cause']}: {row.get('cause_detail', '')[:120]}" if row.get("cause") else ""
             log(f"  [{k}/{len(todo)}] {eid}: {row['outcome']} spl={row['spl']:.3f} steps={row['steps']} "
-                f"({row['steps'] / max(row['wall_s'], 1e-9):.1f} steps/s)")
+                f"({row['steps'] / max(row['wall_s'], 1e-9):.1f} steps/s){why}")
     finally:
         runner.close()
     rows = [r for r in read_results(out) if r.get("config") == tag and r.get("episode_id") in set(ids)]

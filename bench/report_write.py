@@ -32,9 +32,13 @@ def row_summary(rows_of_config: list[dict[str, Any]]) -> dict[str, Any]:
     """SR, SPL, outcomes (all four keys) and steps/s of one configuration's result lines."""
     from bench.closed_loop import summarize
 
+    from bench.attribution import ENDINGS, cause_table
+
     s = summarize(rows_of_config)
     outcomes = {o: int(s["outcomes"].get(o, 0)) for o in OUTCOMES}
+    endings = {e: sum(1 for r in rows_of_config if (r.get("ending") or r.get("outcome")) == e) for e in ENDINGS}
     return {"episodes": s["episodes"], "sr": round(s["sr"], 4), "spl": round(s["spl"], 4), "outcomes": outcomes,
+            "causes": cause_table(rows_of_config), "endings": endings,
             "steps": s["steps"], "wall_s": round(s["wall_s"], 2), "steps_per_s": round(s["steps_per_s"], 3),
             "mean_steps": round(s["steps"] / s["episodes"], 1) if s["episodes"] else 0.0}
 
@@ -205,6 +209,22 @@ def main_table(report: dict[str, Any]) -> str:
     return _md_table(hdr, body)
 
 
+def cause_table_md(report: dict[str, Any]) -> str:
+    """Failed episodes per cause and row (bench.attribution), plus the endings with ``exhausted`` split out."""
+    from bench.attribution import CAUSES, ENDINGS
+
+    seen = [c for c in CAUSES if any(r.get("causes", {}).get(c) for r in report["rows"])]
+    extra = sorted({c for r in report["rows"] for c in r.get("causes", {}) if c not in CAUSES})
+    cols = seen + extra
+    hdr = ["row", "failed"] + cols + [f"ended {e}" for e in ENDINGS]
+    body = []
+    for r in report["rows"]:
+        causes, endings = r.get("causes", {}), r.get("endings", {})
+        body.append([r["label"], sum(causes.values())] + [causes.get(c, 0) for c in cols] +
+                    [endings.get(e, 0) for e in ENDINGS])
+    return _md_table(hdr, body)
+
+
 def markdown(report: dict[str, Any]) -> str:
     m = report["meta"]
     mach = m["machine"]
@@ -239,6 +259,12 @@ def markdown(report: dict[str, Any]) -> str:
         "robot (the episodes' steps over their wall time, with the other robots running beside them)."), "",
         main_table(report), "",
         "![SR and SPL](sr_spl.png)", "", "![Outcomes](outcomes.png)", "",
+        "## Why episodes failed", "",
+        ("One cause per failed episode, from the simulator's truth and the planner's candidate record "
+        "(`bench/attribution.py` defines each; the runner reads the truth after the episode, the agent never "
+        "does). The `ended` columns: how episodes ended, the paper's four outcomes with `exhausted` (exploration "
+        "ran out without a verified target) split out of off-target and distractor."), "",
+        cause_table_md(report), "",
         "## Latency", "",
         ("Collected by a passive bus subscriber during the run (headers only): the services' own stage timings "
         "(`Detections.timings_ms`, `MapState.timings_ms`), and stamp differences on one clock for the rest "
@@ -272,9 +298,9 @@ def markdown(report: dict[str, Any]) -> str:
     if run.get("errors"):
         lines += ["## Episodes that failed to run", ""] + [f"- {e}" for e in run["errors"]] + [""]
     if run.get("stalls"):
-        lines += ["## Stalled steps", "", ("A lock-step episode that made no progress for 20 s had its current "
-                  "frame re-sent through the simulator's `POST /episodes/{id}/frame` (a message lost on the bus "
-                  "would otherwise hold it until the runner's deadline); the wall time includes the wait:"), ""]
+        lines += ["## Stalled steps", "", ("Episodes whose runner re-sent the current frame through the "
+                  "simulator's `POST /episodes/{id}/frame`, after a service restart or a lock-step stall (a "
+                  "frame dropped on its lossy channel); the wall time includes the wait:"), ""]
         lines += [f"- {e}" for e in run["stalls"]] + [""]
     lines += ["## Files", "", (f"- `{report['results_file']}`: one JSON line per episode (the source of every "
               "number above; `contextnav bench all` with the same `--out` resumes from it)"),

@@ -479,6 +479,8 @@ class Rejection(Message):
     category: Name
     reason: str = Field(max_length=500)
     step: NonNegInt
+    center_m: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)] | None = Field(
+        default=None, description="The rejected instance's map centre (x, y, z) when it was judged, m")
 
 
 class EpisodeStatus(Stamped):

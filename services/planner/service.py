@@ -127,6 +127,7 @@ class RejectionPublic(BaseModel):
     category: str
     reason: str
     step: int
+    center_m: list[float] | None = None
 
 
 class GoalPublic(BaseModel):
@@ -142,6 +143,9 @@ class GoalPublic(BaseModel):
     candidate_id: int | None = None
     candidate: dict[str, Any] | None = None
     rejections: list[RejectionPublic] = Field(default_factory=list)
+    candidates: list[dict[str, Any]] = Field(default_factory=list, description=(
+        "Every instance of the target's category seen: id, centre, state (unconfirmed, pending, rejected, "
+        "accepted), reason, and the checks' verdicts step by step"))
     options: PlannerOptions
     parsed: ParsedGoal | None = None
     text: str | None = None
@@ -256,6 +260,7 @@ class GoalRecord:
                           reason=self.reason, steps=self.steps, last_step=self.last_step,
                           candidate_id=self.candidate.id if self.candidate else None, candidate=cand,
                           rejections=[RejectionPublic(**r.model_dump()) for r in self.rejections],
+                          candidates=self.runner.verifier.candidate_log() if self.runner else [],
                           options=self.options, parsed=self.parsed, text=self.text, created_s=self.created_s,
                           updated_s=self.updated_s,
                           vqa_calls=self.runner.vqa_calls if self.runner else 0,
@@ -585,6 +590,8 @@ class Planner:
                     why = f"episode ended: {res.outcome.value} after {res.steps} steps"
                     if rec.state is EpisodeState.STOPPED and not res.success:
                         why = f"stopped: {res.outcome.value} ({rec.reason})"
+                    elif rec.reason and not res.success:    # keep why it ended (exhausted, ...)
+                        why += f" ({rec.reason})"
                     self._end(rec, state, why)
 
     def _republish_idle(self) -> None:

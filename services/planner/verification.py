@@ -18,6 +18,7 @@ when new or moved context instances appear).
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -30,6 +31,8 @@ from services.common.messages import (AttributeQuestion, InstanceSummary, Parsed
                                       Verdict)
 from services.planner.intrinsic import IntrinsicCheck, IntrinsicState, View
 from services.planner.relations import Tolerances, Triple, check_triples, room_mask_test
+
+log = logging.getLogger(__name__)
 
 # ask(instance, view, question) -> verdict, or None when the VQA service could not answer.
 Ask = Callable[[InstanceSummary, View, AttributeQuestion], Verdict | None]
@@ -125,12 +128,38 @@ class ExtrinsicResult:
 
 @dataclass
 class Candidate:
+    """One instance of the target's category and what the checks said of it (also for the goal's log)."""
+
     instance_id: int
     intrinsic: IntrinsicCheck | None = None
     rejected: Rejection | None = None
     evidence: tuple | None = None
     accepted: bool = False
     detail: str = ""
+    category: str = ""
+    center_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    first_step: int = -1
+    confirmed: bool = False
+    verdicts: list[str] = field(default_factory=list)   # "step N check: verdict", oldest first
+
+    def note(self, step: int, text: str) -> None:
+        if not self.verdicts or not self.verdicts[-1].endswith(text):
+            self.verdicts.append(f"step {step} {text}")
+            log.info("candidate %s #%d: step %d %s", self.category, self.instance_id, step, text)
+
+    @property
+    def state(self) -> str:
+        if self.accepted:
+            return "accepted"
+        if self.rejected is not None:
+            return "rejected"
+        return "pending" if self.confirmed else "unconfirmed"
+
+    def public(self) -> dict:
+        return {"id": self.instance_id, "category": self.category, "center_m": [round(v, 3) for v in self.center_m],
+                "confirmed": self.confirmed, "first_step": self.first_step, "state": self.state,
+                "reason": self.rejected.reason if self.rejected else self.detail,
+                "verdicts": self.verdicts[-20:]}
 
 
 def _xy(inst: InstanceSummary) -> tuple[float, float]:
@@ -279,12 +308,31 @@ class Verifier:
         return sorted(cands, key=lambda i: (-i.best_score, i.id))
 
     def reject(self, rec: Candidate, inst: InstanceSummary, reason: str, step: int, evidence: tuple | None) -> None:
-        rec.rejected = Rejection(instance_id=inst.id, category=inst.category, reason=reason[:500], step=step)
+        rec.rejected = Rejection(instance_id=inst.id, category=inst.category, reason=reason[:500], step=step,
+                                 center_m=[round(float(v), 3) for v in inst.center_m])
         rec.evidence = evidence
+        rec.note(step, f"rejected: {reason}")
+
+    def candidate_log(self) -> list[dict]:
+        """Every instance of the target's category seen so far, its state and the checks' verdicts."""
+        return [c.public() for c in self.records.values() if c.category]
+
+    def _track(self, step: int, instances: Sequence[InstanceSummary]) -> None:
+        for inst in instances:
+            if inst.category != self.goal.target:
+                continue
+            rec = self.records.setdefault(inst.id, Candidate(inst.id))
+            if not rec.category:
+                rec.category, rec.first_step = inst.category, step
+            rec.center_m = (float(inst.center_m[0]), float(inst.center_m[1]), float(inst.center_m[2]))
+            if inst.confirmed and not rec.confirmed:
+                rec.note(step, "category confirmed")
+            rec.confirmed = bool(inst.confirmed)
 
     def step(self, step: int, instances: Sequence[InstanceSummary], rooms: RoomView | None, ask: Ask | None
              ) -> VerifyOutcome:
         out = VerifyOutcome()
+        self._track(step, instances)
         by_id = {i.id: i for i in instances}
         if self.accepted_id is not None:
             if self.accepted_id in by_id:
@@ -297,7 +345,7 @@ class Verifier:
         for inst in cands:
             rec = self.records.setdefault(inst.id, Candidate(inst.id))
             if self.baseline:           # VLFM: stop at the first confirmed detection of the category
-                return self._accept(rec, inst, out, "vlfm: first confirmed detection of the category")
+                return self._accept(rec, inst, out, "vlfm: first confirmed detection of the category", step)
             if rec.rejected is not None:
                 if rec.evidence is None:            # final (intrinsic) rejection
                     continue
@@ -334,14 +382,15 @@ class Verifier:
                     if out.focus is None:
                         out.focus = inst
                     continue
+                rec.note(step, f"intrinsic passed: {chk.reason}")
             if self.options.verify_extrinsic:
                 ev = evidence_of(inst, self.goal, instances)
                 res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
                 if not res.accepted:
                     self.reject(rec, inst, f"extrinsic: {res.reason}", step, ev)
                     continue
-                return self._accept(rec, inst, out, f"extrinsic: {res.reason}")
-            return self._accept(rec, inst, out, "passed the enabled checks")
+                return self._accept(rec, inst, out, f"extrinsic: {res.reason}", step)
+            return self._accept(rec, inst, out, "passed the enabled checks", step)
         return out
 
     def fallback(self, instances: Sequence[InstanceSummary]) -> InstanceSummary | None:
@@ -356,9 +405,11 @@ class Verifier:
                 best = inst
         return best
 
-    def _accept(self, rec: Candidate, inst: InstanceSummary, out: VerifyOutcome, detail: str) -> VerifyOutcome:
+    def _accept(self, rec: Candidate, inst: InstanceSummary, out: VerifyOutcome, detail: str,
+                step: int) -> VerifyOutcome:
         rec.accepted = True
         rec.detail = detail
+        rec.note(step, f"accepted: {detail}")
         self.accepted_id = inst.id
         out.accepted = inst
         return out

@@ -29,7 +29,7 @@ from services.common.bus import Bus, BusSettings, Publisher
 from services.common.codec import depth_to_wire
 from services.common.http import ServiceState, create_app, require_token, serve
 from services.common.keys import Keys, all_robots, robot_of, validate_robot
-from services.common.messages import Action, CameraInfo, EpisodeResult, Frame, Pose2D, SimTruth
+from services.common.messages import Action, CameraInfo, EpisodeResult, Frame, Pose2D, SimTruth, TruthObject
 from services.common.runtime import Worker, configure_logging, open_service_bus
 from services.sim.episodes import SPLITS, Episode, EpisodeFileError, generate
 from services.sim.formats import load
@@ -70,6 +70,24 @@ class EpisodeSummary(BaseModel):
 class EpisodeList(BaseModel):
     total: int
     episodes: list[EpisodeSummary]
+
+
+class EpisodeTruthReply(BaseModel):
+    """``GET /episodes/{id}/truth``: the episode's true target and distractors and how much of the target
+    the camera showed. For scoring and failure attribution by the benchmark operator only; no service
+    of the agent reads it."""
+
+    episode_id: str
+    robot: str
+    done: bool
+    step: int
+    target: TruthObject
+    distractors: list[TruthObject]
+    target_seen_steps: int = Field(description="Frames in which the target covered >= 0.1% of the pixels")
+    target_first_seen_step: int = Field(description="First such frame's step; -1 if never")
+    target_max_px: int = Field(description="Most target pixels in any one frame")
+    image_px: int
+    final_xy_m: list[float]
 
 
 class FrameReply(BaseModel):
@@ -359,6 +377,17 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         else:
             service.publish_frame(s)
         return FrameReply(episode_id=episode_id, robot=r, step=s.step, done=s.done)
+
+    @app.get("/episodes/{episode_id}/truth", response_model=EpisodeTruthReply)
+    def truth(episode_id: str, robot: str | None = None) -> EpisodeTruthReply:
+        episode_or_404(episode_id)
+        r = robot_or_422(robot)
+        service = svc()
+        s = service.sim.sessions.get(r)
+        if s is None or s.episode.episode_id != episode_id:
+            raise HTTPException(404, detail=f"robot: {r!r} is not running or has not run episode {episode_id!r}")
+        with service.sim.lock:
+            return EpisodeTruthReply(**s.truth())
 
     @app.get("/episodes/{episode_id}/result", response_model=EpisodeResult)
     def result(episode_id: str, robot: str | None = None) -> Any:

@@ -23,7 +23,13 @@ from services.sim.metrics import score
 from services.sim.motion import AgentPose
 from services.sim.motion import step as motion_step
 from services.sim.render import CameraSpec, RenderedFrame, Renderer
+from services.sim.furnish import SceneObject
 from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
+
+
+# The target counts as "in view" in a frame where it covers at least this share of the pixels (0.1%: about
+# 300 px at 640x480, 43 px at 240x180): enough for a detector to have a chance, not a sliver at the border.
+TARGET_IN_VIEW_FRACTION = 0.001
 
 
 class EpisodeNotRunnable(ValueError):
@@ -44,6 +50,10 @@ class RobotSession:
     actions: list[str] = field(default_factory=list)
     result: EpisodeResult | None = None
     shortest_m: float = 0.0
+    # What the agent's camera has shown of the target (for failure attribution, never sent to the agent).
+    target_seen_steps: int = 0
+    target_first_seen_step: int = -1
+    target_max_px: int = 0
     _frame: RenderedFrame | None = None
     _frame_step: int = -1
 
@@ -56,7 +66,17 @@ class RobotSession:
         if self._frame is None or self._frame_step != self.step:
             self._frame = self.renderer.render(self.pose.x_m, self.pose.y_m, self.pose.yaw_rad)
             self._frame_step = self.step
+            self._note_target(self._frame)
         return self._frame
+
+    def _note_target(self, frame: RenderedFrame) -> None:
+        ids = frame.instance_ids
+        px = int(np.count_nonzero(ids == self.episode.object_instance_id))
+        self.target_max_px = max(self.target_max_px, px)
+        if px >= max(1, int(TARGET_IN_VIEW_FRACTION * ids.size)):
+            self.target_seen_steps += 1
+            if self.target_first_seen_step < 0:
+                self.target_first_seen_step = self.step
 
     def visible_objects(self, frame: RenderedFrame, min_pixels: int = 1) -> list[TruthObject]:
         ids, counts = np.unique(frame.instance_ids, return_counts=True)
@@ -65,11 +85,27 @@ class RobotSession:
         for i, c in zip(ids.tolist(), counts.tolist()):
             if i <= 0 or c < min_pixels or i not in objs:
                 continue
-            o = objs[i]
-            out.append(TruthObject(instance_id=i, category=o.category, color=o.color_name, shape=o.shape,
-                                   center_m=[round(v, 4) for v in o.center], size_m=[round(v, 4) for v in o.size],
-                                   room_id=o.room_id))
+            out.append(truth_object(objs[i]))
         return out
+
+    def truth(self) -> dict:
+        """The episode's target and distractors and what the camera showed of the target: for scoring
+        and failure attribution by a benchmark operator, never for the agent."""
+        ep, objs = self.episode, self.scene.by_id
+        return {"episode_id": ep.episode_id, "robot": self.robot, "done": self.done, "step": self.step,
+                "target": truth_object(objs[ep.object_instance_id]),
+                "distractors": [truth_object(objs[d]) for d in ep.distractor_ids if d in objs],
+                "target_seen_steps": self.target_seen_steps, "target_first_seen_step": self.target_first_seen_step,
+                "target_max_px": self.target_max_px,
+                "image_px": int(self._frame.instance_ids.size) if self._frame is not None else 0,
+                "final_xy_m": [round(self.pose.x_m, 4), round(self.pose.y_m, 4)]}
+
+
+def truth_object(o: SceneObject) -> TruthObject:
+    """A scene object as the simulator's ground-truth record."""
+    return TruthObject(instance_id=o.id, category=o.category, color=o.color_name, shape=o.shape,
+                       center_m=[round(v, 4) for v in o.center], size_m=[round(v, 4) for v in o.size],
+                       room_id=o.room_id)
 
 
 class Simulator:

@@ -98,3 +98,13 @@ def test_lock_step_episode_over_the_bus(stack) -> None:
     assert "late=1" in health["details"]["actions_dropped"]
     state = {s["robot"]: s for s in client.get("/robots").json()}
     assert state[robot]["done"] and state[robot]["step"] == 2
+    # The operator's truth for failure attribution: the episode's target and distractors and what the
+    # camera showed of the target in the two frames rendered.
+    t = client.get(f"/episodes/{ep.episode_id}/truth", params={"robot": robot})
+    assert t.status_code == 200
+    tj = t.json()
+    assert tj["target"]["instance_id"] == ep.object_instance_id and tj["done"] and tj["step"] == 2
+    assert sorted(d["instance_id"] for d in tj["distractors"]) == sorted(ep.distractor_ids)
+    assert 0 <= tj["target_seen_steps"] <= 2 and tj["image_px"] == 72 * 96
+    assert (tj["target_seen_steps"] > 0) == (tj["target_first_seen_step"] >= 0)
+    assert client.get(f"/episodes/{ep.episode_id}/truth", params={"robot": "nobody"}).status_code == 404

@@ -156,3 +156,21 @@ def test_same_room_distance_is_geodesic_around_a_partition() -> None:
     assert not check_extrinsic(d, g, [d, bed_behind], rv).accepted
     bed_near = inst(3, "bed", 1.9, 2.2, room=0)
     assert check_extrinsic(d, g, [d, bed_behind, bed_near], rv).accepted
+
+
+def test_candidate_log_lists_every_instance_of_the_category_with_its_verdicts() -> None:
+    v = Verifier(goal(), PlannerOptions())
+    distractor = inst(1, "dresser", 8.0, 2.0, room=1, score=0.9)
+    black = inst(2, "dresser", 2.0, 3.5, room=0, score=0.8)
+    right = inst(3, "dresser", 2.0, 1.0, room=0, score=0.7)
+    unsure = inst(5, "dresser", 4.0, 4.0, room=0, score=0.95, confirmed=False)
+    bed = inst(4, "bed", 2.0, 2.2, room=0)
+    v.step(0, [distractor, black, right, unsure, bed], rooms(), Oracle({1: [Verdict.YES], 2: [Verdict.NO],
+                                                                        3: [Verdict.YES]}))
+    log = {c["id"]: c for c in v.candidate_log()}
+    assert set(log) == {1, 2, 3, 5}                       # the bed is not a candidate
+    assert (log[1]["state"], log[2]["state"], log[3]["state"], log[5]["state"]) == \
+        ("rejected", "rejected", "accepted", "unconfirmed")
+    assert log[2]["reason"].startswith("intrinsic") and log[2]["center_m"] == [2.0, 3.5, 0.4]
+    assert any("intrinsic passed" in s for s in log[3]["verdicts"]) and "accepted" in log[3]["verdicts"][-1]
+    assert {r.instance_id: r.center_m for r in v.rejections()}[1] == [8.0, 2.0, 0.4]
