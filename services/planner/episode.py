@@ -32,9 +32,10 @@ class EpisodeConfig:
     verify: VerifyConfig = field(default_factory=VerifyConfig)
     approach_search_m: float = 2.5     # look this far around a target's centre for a reachable stop cell
     stop_slack_m: float = 0.15         # stop once this close to the best reachable stop cell
+    stop_max_m: float = 1.5            # a stop cell farther than this from the centre is a waypoint, not a stop
     frontier_snap_m: float = 0.8       # a frontier is reachable if a reachable cell is this close
     approach_stall_steps: int = 40     # stop at a verified target after this many steps without progress
-    approach_stall_stop_m: float = 1.2  # ... if it is at most this far (travel) from the stop cell
+    approach_stall_stop_m: float = 0.6  # ... if it is at most this far (travel) from the stop cell, in its room
 
 
 def goal_for_mode(parsed: ParsedGoal, options: PlannerOptions) -> ParsedGoal:
@@ -154,14 +155,27 @@ class EpisodeRunner:
 
         goal = self.explorer.choose(state.frontiers, reach, (x, y), state.step,
                                     self._override_room(state.instances, rooms))
+        if goal is None and self.stuck.forget():
+            # Blocked-cell marks can be what walls off the rest: drop them and look once more.
+            costmap = CostMap(arrays["navigable"], grid, self.cfg.motion, arrays.get("explored"))
+            field_ = DistanceField.from_agent(costmap, x, y)
+            self.explorer.forgive()
+            goal = self.explorer.choose(state.frontiers, reach, (x, y), state.step,
+                                        self._override_room(state.instances, rooms))
         cand = out.accepted.id if out.accepted else None
         if goal is None:
             if out.accepted is not None:
+                # Nothing left to explore and the target's room has no reachable cell: the closest
+                # reachable point in any room is the best there is.
+                dec = self._approach(out.accepted, field_, costmap, x, y, yaw, stop=True, rooms=rooms,
+                                     any_room=True)
+                if dec is not None:
+                    return dec
                 return Decision(ActionType.TURN_LEFT, EpisodeState.NAVIGATING,
                                 "target not reachable yet and no frontier left; looking around", cand)
             fb = self.verifier.fallback(state.instances) if not self.verifier.baseline else None
             if fb is not None:
-                dec = self._approach(fb, field_, costmap, x, y, yaw, stop=True, rooms=rooms)
+                dec = self._approach(fb, field_, costmap, x, y, yaw, stop=True, rooms=rooms, any_room=True)
                 if dec is not None:
                     return Decision(dec.action, dec.state, f"exploration exhausted; best remaining candidate: "
                                     f"{dec.reason}", fb.id)
@@ -187,18 +201,24 @@ class EpisodeRunner:
                 return ActionType.FORWARD
             self._predicted_at = here
             # The plan runs into a cell the fine grid calls blocked: remember it so the next plan avoids it.
-            self.stuck.blocked_xy.append(costmap.predicted_block)
+            self.stuck.mark(*costmap.predicted_block)
         return act
 
     def _approach(self, inst: InstanceSummary, field_: DistanceField, costmap: CostMap, x: float, y: float,
-                  yaw: float, stop: bool, rooms: RoomView | None = None) -> Decision | None:
-        """Drive to the reachable cell nearest the instance; stop there (``stop``) or face it."""
+                  yaw: float, stop: bool, rooms: RoomView | None = None, any_room: bool = False) -> Decision | None:
+        """Drive to the reachable cell nearest the instance; stop there (``stop``) or face it.
+
+        The stop cell lies in the object's own room when its room is known (success is measured from
+        cells that see the object, and those are in its room: the cell behind a wall can be nearer in a
+        straight line); ``any_room`` lifts that, for when exploration has nothing left. Whether the
+        robot has arrived is judged by travel distance to that cell, and by straight-line closeness only
+        from inside the object's room.
+        """
         cx, cy = float(inst.center_m[0]), float(inst.center_m[1])
         state = EpisodeState.NAVIGATING if stop else EpisodeState.VERIFYING
         near = None
         room = instance_room(inst, rooms)
         if rooms is not None and room >= 0:
-            # Stop in the object's own room: the cell behind a wall can be nearer in a straight line.
             def same_room(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
                 i, j = rooms.grid.to_cell(xs, ys)
                 ok = rooms.grid.inside(i, j)
@@ -206,15 +226,17 @@ class EpisodeRunner:
                 out[ok] = rooms.labels[i[ok], j[ok]] == room
                 return out
             near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m, same_room)
-        if near is None:
+        if near is None and (any_room or rooms is None or room < 0):
             near = field_.nearest_reachable(cx, cy, self.cfg.approach_search_m)
         if near is None:
-            return None     # not reachable through known space yet: keep exploring
+            return None     # not reachable through known space (or not in its room) yet: keep exploring
         sx, sy, travel_m = near
         d_best = math.hypot(sx - cx, sy - cy)
         d_agent = math.hypot(x - cx, y - cy)
-        if math.hypot(x - sx, y - sy) <= self.cfg.stop_slack_m + 0.5 * costmap.grid.cell_m or \
-                d_agent <= d_best + self.cfg.stop_slack_m:
+        in_room = rooms is None or room < 0 or any_room or rooms.room_at(x, y) == room
+        arrived = travel_m <= self.cfg.stop_slack_m + 0.5 * costmap.grid.cell_m or \
+            (in_room and d_agent <= d_best + self.cfg.stop_slack_m)
+        if arrived and (d_best <= self.cfg.stop_max_m or any_room or not stop):
             if stop:
                 return Decision(ActionType.STOP, EpisodeState.STOPPED,
                                 f"reached verified {inst.category} #{inst.id} ({d_agent:.2f} m from its centre)",
@@ -225,19 +247,22 @@ class EpisodeRunner:
         if stop:
             # Progress towards a verified target, in travel distance to the stop cell: when the last
             # metre does not shrink for a while (the map's free space and the robot's reach disagree
-            # near cluttered furniture), stop where it is.
-            travel = near[2]
+            # near cluttered furniture), stop where it is, if that is in the object's room and close.
             key = inst.id
-            if self._approach_best.get(key, (math.inf, 0))[0] - travel > 0.1:
-                self._approach_best[key] = (travel, self.steps)
+            if self._approach_best.get(key, (math.inf, 0))[0] - travel_m > 0.1:
+                self._approach_best[key] = (travel_m, self.steps)
             best_t, since = self._approach_best[key]
             if self.steps - since >= self.cfg.approach_stall_steps:
-                if travel <= self.cfg.approach_stall_stop_m:
+                if (travel_m <= self.cfg.approach_stall_stop_m and in_room) or arrived:
                     return Decision(ActionType.STOP, EpisodeState.STOPPED,
                                     f"closest reachable point to verified {inst.category} #{inst.id} "
                                     f"({d_agent:.2f} m from its centre; no progress in "
                                     f"{self.cfg.approach_stall_steps} steps)", inst.id)
-                self._approach_best[key] = (travel, self.steps)   # far away: keep trying
+                self._approach_best[key] = (travel_m, self.steps)   # far away: keep trying
+        if arrived:
+            # At the closest known cell but still far from the object: look around so the map grows.
+            return Decision(ActionType.TURN_LEFT, state, f"near {inst.category} #{inst.id} but {d_best:.2f} m "
+                            "from its centre; looking for a closer cell", inst.id)
         path = field_.path_to(sx, sy)
         if path is None:
             return None

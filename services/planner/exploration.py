@@ -175,6 +175,13 @@ class Explorer:
         self.goal = FrontierGoal(f.x_m, f.y_m, f.value, f.room_id, reason, snapped, best_dist_m=d, best_step=step)
         return self.goal
 
+    def forgive(self) -> None:
+        """Forget the blacklist (the caller changed what is reachable, e.g. dropped blocked-cell marks)."""
+        if self.blacklist:
+            self.log.append(f"clearing {len(self.blacklist)} blacklisted frontiers: reachability changed")
+        self.blacklist.clear()
+        self.tries.clear()
+
     def _override_ready(self, frontiers: Sequence[Frontier], room: int) -> bool:
         return self.cfg.room_override and not self.override_used and room >= 0 and \
             any(f.room_id == room for f in frontiers)

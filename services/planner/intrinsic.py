@@ -1,10 +1,14 @@
 """Intrinsic-attribute verification by VQA, as a small state machine (the paper's Sec. 3.4).
 
 Each attribute (color, shape) has several paraphrased yes/no questions. The VLM answers 0..15, binned
-No (0-4) / Unknown (5-10) / Yes (11-15). An attribute holds as soon as any of its questions is Yes; it
-fails when all of them are No. Unknown defers judgement: the next ``defer_frames`` frames in which the
-instance is seen are logged with their text-image similarity, and the still-undecided questions are
-asked again on the best of them. The candidate passes when every attribute holds, fails when one fails.
+No (0-4) / Unknown (5-10) / Yes (11-15). An attribute holds as soon as any of its questions is Yes. It
+fails only when all of them are No *even after re-querying* (the paper): an all-No view is not final
+until ``confirm_no`` further views of the instance, from later frames, say all-No again, because one
+frame can mislead (a glare, a cylinder seen from the side whose outline looks boxy), and a paraphrase
+asked on the same pixels cannot tell. Unknown, and an all-No awaiting its confirmation, defer
+judgement: the next ``defer_frames`` frames in which the instance is seen are logged with their
+text-image similarity, and the still-undecided questions are asked again on the best of them. The
+candidate passes when every attribute holds, fails when one fails.
 
 The machine does no I/O: :meth:`IntrinsicCheck.pending` says which questions to ask about which view,
 :meth:`IntrinsicCheck.submit` takes the verdicts, :meth:`IntrinsicCheck.observe` logs views while
@@ -41,6 +45,7 @@ class _Attribute:
     questions: list[AttributeQuestion]
     verdict: Verdict | None = None      # YES / NO once decided
     history: list[tuple[int, str, Verdict]] = field(default_factory=list)  # (step, question, verdict)
+    no_views: int = 0                   # views on which every question answered No
 
 
 class IntrinsicCheck:
@@ -48,13 +53,20 @@ class IntrinsicCheck:
 
     ``max_requeries`` bounds how many deferred re-asks an undecided attribute gets; an attribute still
     Unknown after them is given the benefit of the doubt (the paper fails a candidate only on all-No) or
-    fails when ``unknown_fails`` is set. ``max_wait_steps`` bounds how long a deferral waits for views.
+    fails when ``unknown_fails`` is set. ``confirm_no``: further views an all-No must survive before it
+    fails the candidate (0: the first all-No is final). ``max_wait_steps`` bounds how long a deferral
+    waits for views; an all-No still unconfirmed then stands, as no other view came to contradict it.
     """
 
     def __init__(self, questions: list[AttributeQuestion], first_view: View, defer_frames: int = 5,
-                 max_requeries: int = 1, unknown_fails: bool = False, max_wait_steps: int = 25):
+                 max_requeries: int = 1, unknown_fails: bool = False, max_wait_steps: int = 25,
+                 confirm_no: int = 1):
         if defer_frames < 1:
             raise ValueError("defer_frames must be >= 1")
+        if confirm_no < 0:
+            raise ValueError("confirm_no must be >= 0")
+        self.confirm_no = confirm_no
+        self._asked_steps: set[int] = set()
         groups: dict[AttributeType, list[AttributeQuestion]] = {}
         for q in questions:
             groups.setdefault(q.atype, []).append(q)
@@ -96,19 +108,27 @@ class IntrinsicCheck:
         if len(verdicts) != len(questions):
             raise ValueError(f"{len(verdicts)} verdicts for {len(questions)} questions")
         by_q = {id(q): v for q, v in zip(questions, verdicts)}
+        self._asked_steps.add(view.step)
         for attr in self.undecided():
             answers = [by_q[id(q)] for q in attr.questions]
             attr.history.extend((view.step, q.q, v) for q, v in zip(attr.questions, answers))
             if any(v is Verdict.YES for v in answers):
                 attr.verdict = Verdict.YES
             elif all(v is Verdict.NO for v in answers):
-                attr.verdict = Verdict.NO
+                attr.no_views += 1
+                if attr.no_views > self.confirm_no:
+                    attr.verdict = Verdict.NO
         failed = [a for a in self.attributes if a.verdict is Verdict.NO]
         if failed:
-            return self._finish(False, f"{failed[0].atype.value}: every question answered No")
+            views = "" if failed[0].no_views == 1 else f" on {failed[0].no_views} views"
+            return self._finish(False, f"{failed[0].atype.value}: every question answered No{views}")
         if not self.undecided():
             return self._finish(True, "every attribute answered Yes")
-        if self.requeries >= self.max_requeries:
+        awaiting_no = [a for a in self.undecided() if a.no_views > 0]
+        if awaiting_no and self.requeries >= self.max_requeries + self.confirm_no:
+            return self._finish(False, f"{awaiting_no[0].atype.value}: every question answered No; the "
+                                f"{self.requeries} re-asks on other views did not say Yes")
+        if self.requeries >= self.max_requeries and not awaiting_no:
             left = ", ".join(a.atype.value for a in self.undecided())
             if self.unknown_fails:
                 return self._finish(False, f"{left}: still Unknown after {self.requeries} re-asks")
@@ -124,14 +144,18 @@ class IntrinsicCheck:
         it is not seen then). After ``defer_frames`` logged views, the best one is due for a re-ask."""
         if self.state is not IntrinsicState.DEFERRING:
             return self.state
-        if view is not None and all(v.step != view.step for v in self._log):
-            self._log.append(view)
+        if view is not None and view.step not in self._asked_steps and all(v.step != view.step for v in self._log):
+            self._log.append(view)       # a re-ask needs other pixels than the views already asked
         waited = step - (self._defer_since if self._defer_since is not None else step)
         if len(self._log) >= self.defer_frames or (self._log and waited >= self.max_wait_steps):
             self._view = max(self._log, key=lambda v: v.similarity)
             self.requeries += 1
             self.state = IntrinsicState.ASKING
         elif waited >= self.max_wait_steps:
+            no = [a for a in self.undecided() if a.no_views > 0]
+            if no:
+                return self._finish(False, f"{no[0].atype.value}: every question answered No, and the "
+                                    f"instance was not seen again in {waited} steps to re-ask")
             left = ", ".join(a.atype.value for a in self.undecided())
             if self.unknown_fails:
                 return self._finish(False, f"{left}: Unknown and not seen again in {waited} steps")

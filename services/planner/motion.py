@@ -45,6 +45,7 @@ class MotionConfig:
     heading_tol_rad: float = math.radians(16.0)
     stuck_move_m: float = 0.05     # a forward that moved less than this counts as blocked
     blocked_radius_m: float = 0.12
+    blocked_ttl_steps: int = 60    # a blocked-cell mark expires after this many steps (then re-tested)
     recovery_turns: int = 3        # turns of one stuck recovery before planning again
     fine_margin_m: float = 0.0     # extra clearance demanded of straight moves on the fine grid
 
@@ -288,18 +289,44 @@ def turn_towards(x_m: float, y_m: float, yaw_rad: float, tx: float, ty: float,
 
 @dataclass
 class StuckMonitor:
-    """Remembers where forwards failed (collisions the map did not show) and for how long in a row."""
+    """Remembers where forwards failed (collisions the map did not show) and for how long in a row.
+
+    Marks are not forever: one 0.12 m disk, inflated by the body's radius, can close a doorway, and what
+    stopped a forward once (a map a cell too generous, a pose estimate off by a few cm) may not stop it
+    again. A mark expires ``blocked_ttl_steps`` steps after it was made, and :meth:`forget` drops them
+    all (when exploration has nothing left, everything behind a mark deserves another try).
+    """
 
     cfg: MotionConfig = field(default_factory=MotionConfig)
-    blocked_xy: list[tuple[float, float]] = field(default_factory=list)
+    marks: list[tuple[float, float, int]] = field(default_factory=list)   # (x_m, y_m, step made)
+    steps: int = 0
     consecutive: int = 0
     total: int = 0
     recoveries: int = 0
     _recovery_left: int = 0
     _last: tuple[float, float, float, ActionType] | None = None
 
+    @property
+    def blocked_xy(self) -> list[tuple[float, float]]:
+        """Positions of the marks still in force, m."""
+        return [(x, y) for x, y, _ in self.marks]
+
+    def mark(self, x_m: float, y_m: float) -> None:
+        self.marks.append((x_m, y_m, self.steps))
+        if len(self.marks) > 400:
+            self.marks = self.marks[-400:]
+
+    def forget(self) -> int:
+        """Drop every mark; returns how many there were."""
+        n, self.marks = len(self.marks), []
+        return n
+
     def update(self, x_m: float, y_m: float, yaw_rad: float) -> bool:
-        """Call with the new pose before deciding; True when the previous forward was blocked."""
+        """Call with the new pose before deciding (once per step); True when the previous forward was
+        blocked."""
+        self.steps += 1
+        ttl = self.cfg.blocked_ttl_steps
+        self.marks = [m for m in self.marks if self.steps - m[2] <= ttl]
         stuck = False
         if self._last is not None and self._last[3] is ActionType.FORWARD:
             lx, ly, lyaw, _ = self._last
@@ -308,9 +335,7 @@ class StuckMonitor:
                 self.consecutive += 1
                 self.total += 1
                 d = self.cfg.forward_m * 0.8 + self.cfg.agent_radius_m * 0.5
-                self.blocked_xy.append((lx + d * math.cos(lyaw), ly + d * math.sin(lyaw)))
-                if len(self.blocked_xy) > 400:
-                    self.blocked_xy = self.blocked_xy[-400:]
+                self.mark(lx + d * math.cos(lyaw), ly + d * math.sin(lyaw))
             else:
                 self.consecutive = 0
         self._last = (x_m, y_m, yaw_rad, ActionType.STOP)

@@ -11,8 +11,9 @@ A candidate is an instance of the mapping service's instance map whose category 
    viewpoints (:mod:`services.planner.relations`), viewpoints restricted to that room.
 
 A rejected candidate is remembered with its reason and the evidence it was judged on; it is not judged
-again until that evidence changes (intrinsic failures are final; an extrinsic rejection is revisited
-when new or moved context instances appear).
+again until that evidence changes (intrinsic failures are final, after their re-queries; an extrinsic
+rejection is revisited when new or moved context instances appear, or the rooms around the candidate
+grow or are re-cut).
 """
 
 from __future__ import annotations
@@ -41,8 +42,10 @@ Ask = Callable[[InstanceSummary, View, AttributeQuestion], Verdict | None]
 @dataclass(frozen=True)
 class VerifyConfig:
     same_room_geodesic_m: float = 3.0
+    room_touch_m: float = 0.5        # an object counts in every room within this of its centre
     defer_frames: int = 5
     max_requeries: int = 1
+    confirm_no: int = 1              # further views an all-No must survive before it rejects
     unknown_fails: bool = False
     max_context_per_category: int = 3
     max_vqa_per_step: int = 8
@@ -61,6 +64,28 @@ class RoomView:
         if not bool(self.grid.inside(i, j)):
             return -1
         return int(self.labels[int(i), int(j)])
+
+    def rooms_near(self, x_m: float, y_m: float, radius_m: float) -> list[int]:
+        """Room ids with a cell within ``radius_m`` of (x, y), the most frequent first (m).
+
+        An object against a wall, or in a doorway, touches two rooms; a majority vote gives it one and
+        can put it on the wrong side. A room it touches is a room it can be seen and described from.
+        """
+        g = self.grid
+        ci, cj = (int(v) for v in g.to_cell(x_m, y_m))
+        n = int(math.ceil(radius_m / g.cell_m))
+        i0, i1 = max(0, ci - n), min(g.rows, ci + n + 1)
+        j0, j1 = max(0, cj - n), min(g.cols, cj + n + 1)
+        if i0 >= i1 or j0 >= j1:
+            return []
+        win = self.labels[i0:i1, j0:j1]
+        ii, jj = np.mgrid[i0:i1, j0:j1]
+        inside = np.hypot(ii - ci, jj - cj) * g.cell_m <= radius_m
+        ids, counts = np.unique(win[inside & (win >= 0)], return_counts=True)
+        return [int(r) for _, r in sorted(zip(-counts, ids))]
+
+    def area_m2(self, room_id: int) -> float:
+        return float(np.count_nonzero(self.labels == room_id)) * self.grid.cell_m ** 2
 
     def geodesic_from(self, x_m: float, y_m: float, room_id: int, max_m: float) -> Callable[[float, float], float]:
         """Distance (m) from (x, y) through the room's free space (walls block, furniture does not).
@@ -176,13 +201,35 @@ def instance_room(inst: InstanceSummary, rooms: RoomView | None) -> int:
     return rooms.room_at(*_xy(inst)) if rooms is not None else -1
 
 
+def touched_rooms(inst: InstanceSummary, rooms: RoomView | None, radius_m: float) -> list[int]:
+    """The instance's own room first, then any other room within ``radius_m`` of its centre."""
+    own = instance_room(inst, rooms)
+    near = rooms.rooms_near(*_xy(inst), radius_m) if rooms is not None else []
+    return ([own] if own >= 0 else []) + [r for r in near if r != own]
+
+
 def check_extrinsic(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
                     rooms: RoomView | None, cfg: VerifyConfig = VerifyConfig()) -> ExtrinsicResult:
-    """Steps 1-4 of the extrinsic check for one candidate against the current instance map."""
+    """Steps 1-4 of the extrinsic check for one candidate against the current instance map.
+
+    A candidate touching several rooms (against a wall, in a doorway) is checked in each, its own room
+    first; it is accepted from any of them, and rejected with its own room's reason."""
     context_cats = [c for c in goal.context if c != goal.target]
     if not context_cats:
         return ExtrinsicResult(True, "the goal names no context objects")
-    room = instance_room(target, rooms)
+    rooms_to_try = touched_rooms(target, rooms, cfg.room_touch_m) or [-1]
+    first: ExtrinsicResult | None = None
+    for room in rooms_to_try:
+        res = _check_in_room(target, goal, instances, rooms, room, context_cats, cfg)
+        if res.accepted:
+            return res
+        first = first or res
+    assert first is not None
+    return first
+
+
+def _check_in_room(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
+                   rooms: RoomView | None, room: int, context_cats: list[str], cfg: VerifyConfig) -> ExtrinsicResult:
     tx, ty = _xy(target)
     dist_fn: Callable[[float, float], float]
     if rooms is not None and room >= 0:
@@ -194,8 +241,9 @@ def check_extrinsic(target: InstanceSummary, goal: ParsedGoal, instances: Sequen
     for inst in instances:
         if inst.category not in by_cat or inst.id == target.id:
             continue
-        if room >= 0 and instance_room(inst, rooms) not in (room, -1):
-            continue
+        if room >= 0 and instance_room(inst, rooms) not in (room, -1) and \
+                room not in touched_rooms(inst, rooms, cfg.room_touch_m):
+            continue    # a wall-mounted or doorway object counts in every room it touches
         d = dist_fn(*_xy(inst))
         by_cat[inst.category].append((d, inst))
     near = {c: sorted((p for p in v if p[0] <= cfg.same_room_geodesic_m), key=lambda p: p[0])
@@ -249,12 +297,17 @@ def _pool(near: dict, by_cat: dict, cat: str, cfg: VerifyConfig) -> list[Instanc
     return [inst for _, inst in sorted(by_cat.get(cat, []), key=lambda p: p[0])[:cfg.max_context_per_category]]
 
 
-def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary]) -> tuple:
-    """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose."""
+def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
+                rooms: RoomView | None = None, cfg: VerifyConfig = VerifyConfig()) -> tuple:
+    """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose,
+    and the rooms around the candidate with their explored area (to 1 m2). A verdict made on a
+    half-explored map is judged again once the room map there has grown or been re-cut."""
     ctx = set(goal.context) - {goal.target}
+    around = tuple((r, round(rooms.area_m2(r))) for r in touched_rooms(target, rooms, cfg.room_touch_m)) \
+        if rooms is not None else ()
     return (tuple(round(v, 1) for v in target.center_m),
             tuple(sorted((i.id, i.category, tuple(round(v, 1) for v in i.center_m))
-                         for i in instances if i.category in ctx)))
+                         for i in instances if i.category in ctx)), around)
 
 
 def view_now(inst: InstanceSummary, step: int) -> View | None:
@@ -349,7 +402,7 @@ class Verifier:
             if rec.rejected is not None:
                 if rec.evidence is None:            # final (intrinsic) rejection
                     continue
-                ev = evidence_of(inst, self.goal, instances)
+                ev = evidence_of(inst, self.goal, instances, rooms, self.cfg)
                 if ev == rec.evidence:
                     continue
                 rec.rejected = None                 # new evidence: judge the relations again
@@ -359,7 +412,8 @@ class Verifier:
                     if first is None:
                         continue
                     rec.intrinsic = IntrinsicCheck(list(self.goal.questions), first, self.cfg.defer_frames,
-                                                   self.cfg.max_requeries, self.cfg.unknown_fails)
+                                                   self.cfg.max_requeries, self.cfg.unknown_fails,
+                                                   confirm_no=self.cfg.confirm_no)
                 chk = rec.intrinsic
                 chk.observe(step, view_now(inst, step))
                 while chk.state is IntrinsicState.ASKING and budget > 0 and ask is not None:
@@ -384,7 +438,7 @@ class Verifier:
                     continue
                 rec.note(step, f"intrinsic passed: {chk.reason}")
             if self.options.verify_extrinsic:
-                ev = evidence_of(inst, self.goal, instances)
+                ev = evidence_of(inst, self.goal, instances, rooms, self.cfg)
                 res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
                 if not res.accepted:
                     self.reject(rec, inst, f"extrinsic: {res.reason}", step, ev)

@@ -83,3 +83,64 @@ def test_vlfm_mode_goal_is_category_only() -> None:
     g = goal_for_mode(GOAL, m.PlannerOptions(mode="vlfm"))
     assert g.caption == "dresser" and g.prompts == ["dresser"] and not g.relations
     assert goal_for_mode(GOAL, m.PlannerOptions()) is GOAL
+
+
+def _two_rooms() -> dict[str, np.ndarray]:
+    """Room 0 (x < 3 m) and room 1 (x > 3.1 m) split by a wall with no opening known yet: room 1's free
+    space is mapped (seen through... nothing: it is a separate component), but not reachable."""
+    a = arrays()
+    nav, rooms = a["navigable"], a["rooms"]
+    nav[:, 60:62] = 0                                # the wall at x = 3.0-3.1 m
+    rooms[:, :60] = 0
+    rooms[:, 60:62] = -1
+    rooms[:, 62:] = 1
+    rooms[nav == 0] = -1
+    return a
+
+
+def test_a_verified_target_behind_a_wall_is_not_stopped_at_from_the_other_room() -> None:
+    """Success is measured from cells that see the object, in its room: the nearest cell in straight
+    line, across the wall, is not one (the make-run demo ended 1.6 m away in another room)."""
+    cfg = EpisodeConfig(exploration=ExplorationConfig(initial_turns=0))
+    r = EpisodeRunner(GOAL.model_copy(update={"relations": [], "context": {"dresser": ["dresser"]}}),
+                      m.PlannerOptions(verify_intrinsic=False, verify_extrinsic=False), cfg)
+    target = m.InstanceSummary(id=1, category="dresser", center_m=[3.4, 2.0, 0.4], height_m=0.8, room_id=1)
+    fr = [m.Frontier(id=0, x_m=1.0, y_m=3.5, size_cells=10, value=0.5, room_id=0)]
+    a = _two_rooms()
+    x, y, yaw = 2.2, 2.0, 0.0
+    for t in range(12):                                  # (the old planner stopped by the wall in 5)
+        d = r.decide(ms(t, x, y, yaw, [target], fr), a)
+        assert d.action is not m.ActionType.STOP, d.reason      # keep exploring for a way in
+        assert "frontier" in d.reason
+        x, y, yaw = _move(a["navigable"], x, y, yaw, d.action)
+    # With nothing left to explore, the closest reachable point in any room is the best there is.
+    d = r.decide(ms(12, x, y, yaw, [target], []), a)
+    assert d.candidate_id == 1 and "verified dresser" in d.reason and "looking around" not in d.reason
+
+
+def _move(nav: np.ndarray, x: float, y: float, yaw: float, act: m.ActionType) -> tuple[float, float, float]:
+    """The discrete action, with a forward into a blocked cell refused (cells of GRID, 5 cm)."""
+    if act is m.ActionType.FORWARD:
+        nx, ny = x + 0.25 * math.cos(yaw), y + 0.25 * math.sin(yaw)
+        if nav[int(ny / 0.05), int(nx / 0.05)]:
+            return nx, ny, yaw
+        return x, y, yaw
+    if act is m.ActionType.TURN_LEFT:
+        return x, y, yaw + math.radians(30)
+    if act is m.ActionType.TURN_RIGHT:
+        return x, y, yaw - math.radians(30)
+    return x, y, yaw
+
+
+def test_blocked_marks_are_dropped_when_they_wall_off_the_last_frontier() -> None:
+    cfg = EpisodeConfig(exploration=ExplorationConfig(initial_turns=0))
+    r = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    a = arrays()
+    nav = a["navigable"]
+    nav[:, 58:62] = 0
+    nav[36:44, 58:62] = 1                                 # a 0.4 m opening at y = 1.8-2.2 m
+    fr = [m.Frontier(id=0, x_m=5.0, y_m=2.0, size_cells=10, value=0.5, room_id=0)]
+    r.stuck.mark(3.0, 2.0)                               # one failed forward in the opening
+    d = r.decide(ms(0, 1.0, 2.0, 0.0, [], fr), a)
+    assert "exploration exhausted" not in d.reason and d.state is m.EpisodeState.EXPLORING
+    assert r.stuck.blocked_xy == []

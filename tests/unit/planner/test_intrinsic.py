@@ -25,10 +25,49 @@ def test_any_yes_passes() -> None:
     assert chk.summary() == {"color": "yes", "shape": "yes"}
 
 
-def test_all_no_fails() -> None:
-    chk = IntrinsicCheck(COLOR + SHAPE, first())
+def test_all_no_fails_at_once_only_without_confirmation() -> None:
+    chk = IntrinsicCheck(COLOR + SHAPE, first(), confirm_no=0)
     assert chk.submit([N, N, Y]) is IntrinsicState.FAILED
     assert "color" in chk.reason
+
+
+def test_one_all_no_view_is_not_final() -> None:
+    """The paper fails an attribute only when every prompt is No even after re-querying: one misleading
+    frame must not reject the candidate for good."""
+    chk = IntrinsicCheck(COLOR + SHAPE, first(), defer_frames=2)
+    assert chk.submit([N, N, Y]) is IntrinsicState.DEFERRING
+    chk.observe(3, View(3, (10, 10, 50, 50), 0.9))            # the same frame again: not a new view
+    assert chk.state is IntrinsicState.DEFERRING
+    chk.observe(4, View(4, (0, 0, 5, 5), 0.4))
+    chk.observe(5, View(5, (0, 0, 5, 5), 0.7))
+    view, qs = chk.pending()
+    assert view.step == 5 and qs == COLOR
+    assert chk.submit([N, Y]) is IntrinsicState.PASSED         # the other view says Yes
+
+
+def test_all_no_confirmed_on_another_view_fails() -> None:
+    chk = IntrinsicCheck(COLOR, first(), defer_frames=1)
+    chk.submit([N, N])
+    chk.observe(4, View(4, None, 0.5))
+    assert chk.submit([N, N]) is IntrinsicState.FAILED
+    assert "on 2 views" in chk.reason
+
+
+def test_unconfirmed_no_stands_when_never_seen_again_or_never_contradicted() -> None:
+    chk = IntrinsicCheck(COLOR, first(), defer_frames=5, max_wait_steps=4)
+    chk.submit([N, N])
+    for s in range(4, 9):
+        chk.observe(s, None)
+    assert chk.state is IntrinsicState.FAILED and "not seen again" in chk.reason
+    chk = IntrinsicCheck(COLOR, first(), defer_frames=1)       # re-asks that only say Unknown: bounded
+    chk.submit([N, N])
+    for s in range(4, 10):
+        if chk.done:
+            break
+        chk.observe(s, View(s, None, 0.5))
+        if chk.pending() is not None:
+            chk.submit([U, U])
+    assert chk.state is IntrinsicState.FAILED and chk.requeries == 2
 
 
 def test_unknown_defers_then_yes_on_the_best_frame() -> None:
@@ -65,10 +104,12 @@ def test_unknown_after_requery_is_not_a_no_unless_configured() -> None:
         assert chk.submit([U, N]) is want
 
 
-def test_no_after_requery_fails() -> None:
+def test_no_after_requery_fails_once_confirmed() -> None:
     chk = IntrinsicCheck(COLOR, first(), defer_frames=1)
     chk.submit([U, U])
     chk.observe(4, View(4, None, 0.5))
+    assert chk.submit([N, N]) is IntrinsicState.DEFERRING      # the first all-No view
+    chk.observe(5, View(5, None, 0.5))
     assert chk.submit([N, N]) is IntrinsicState.FAILED
 
 

@@ -152,3 +152,16 @@ def test_blocked_points_close_the_fine_grid_too() -> None:
     cm = CostMap(nav, grid, blocked_xy=[(1.2, 1.0)])
     assert not cm.segment_free(1.0, 1.0, 1.25, 1.0)
     assert not cm.is_traversable(1.2, 1.0) and cm.is_traversable(1.0, 1.6)
+
+
+def test_blocked_marks_expire() -> None:
+    st = StuckMonitor(MotionConfig(blocked_ttl_steps=5))
+    st.update(1.0, 1.0, 0.0)
+    st.mark(1.3, 1.0)
+    for _ in range(5):
+        st.update(1.0, 1.0, 0.0)
+    assert st.blocked_xy == [(1.3, 1.0)]                  # still in force after 5 steps
+    st.update(1.0, 1.0, 0.0)
+    assert st.blocked_xy == []                            # re-tested from the 6th on
+    st.mark(2.0, 2.0)
+    assert st.forget() == 1 and st.blocked_xy == []

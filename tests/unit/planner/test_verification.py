@@ -7,7 +7,7 @@ import numpy as np
 from services.common.geometry import GridSpec
 from services.common.messages import (AttributeQuestion, AttributeType, InstanceSummary, ParsedGoal, PlannerOptions,
                                       Relation, RelationType, Verdict)
-from services.planner.verification import RoomView, Verifier, check_extrinsic
+from services.planner.verification import RoomView, Verifier, VerifyConfig, check_extrinsic
 
 GRID = GridSpec(0.0, 0.0, 0.05, 100, 200)   # 5 m x 10 m, two rooms split at x = 5 m
 
@@ -47,7 +47,7 @@ class Oracle:
 
 
 def test_full_pipeline_accepts_the_described_instance_and_remembers_rejections() -> None:
-    v = Verifier(goal(), PlannerOptions())
+    v = Verifier(goal(), PlannerOptions(), VerifyConfig(confirm_no=0))   # one all-No view is final here
     distractor = inst(1, "dresser", 8.0, 2.0, room=1, score=0.9)       # white, but no bed in its room
     black = inst(2, "dresser", 2.0, 3.5, room=0, score=0.8)            # next to the bed, but black
     right = inst(3, "dresser", 2.0, 1.0, room=0, score=0.7)            # white, next to the bed
@@ -159,7 +159,7 @@ def test_same_room_distance_is_geodesic_around_a_partition() -> None:
 
 
 def test_candidate_log_lists_every_instance_of_the_category_with_its_verdicts() -> None:
-    v = Verifier(goal(), PlannerOptions())
+    v = Verifier(goal(), PlannerOptions(), VerifyConfig(confirm_no=0))
     distractor = inst(1, "dresser", 8.0, 2.0, room=1, score=0.9)
     black = inst(2, "dresser", 2.0, 3.5, room=0, score=0.8)
     right = inst(3, "dresser", 2.0, 1.0, room=0, score=0.7)
@@ -174,3 +174,30 @@ def test_candidate_log_lists_every_instance_of_the_category_with_its_verdicts() 
     assert log[2]["reason"].startswith("intrinsic") and log[2]["center_m"] == [2.0, 3.5, 0.4]
     assert any("intrinsic passed" in s for s in log[3]["verdicts"]) and "accepted" in log[3]["verdicts"][-1]
     assert {r.instance_id: r.center_m for r in v.rejections()}[1] == [8.0, 2.0, 0.4]
+
+
+def test_a_wall_mounted_context_object_counts_in_every_room_it_touches() -> None:
+    """A picture on the wall between rooms 0 and 1 was given room 1 by a majority vote; it is still the
+    picture above the dresser of room 0."""
+    g = ParsedGoal(target="dresser", caption="the dresser below the picture",
+                   context={"dresser": ["dresser"], "picture": ["picture"]},
+                   relations=[Relation(ref="dresser", tgt="picture", rtype=RelationType.ABOVE)])
+    dresser = inst(1, "dresser", 4.6, 2.0, z=0.4, room=0)
+    picture = inst(2, "picture", 4.98, 2.0, z=1.6, room=1)
+    res = check_extrinsic(dresser, g, [dresser, picture], rooms())
+    assert res.accepted, res.reason
+    far = inst(3, "picture", 6.0, 2.0, z=1.6, room=1)           # truly in the other room: not counted
+    assert not check_extrinsic(dresser, g, [dresser, far], rooms()).accepted
+
+
+def test_an_extrinsic_rejection_is_judged_again_when_its_room_grows() -> None:
+    v = Verifier(goal(questions=False), PlannerOptions())
+    d = inst(1, "dresser", 2.0, 1.0, room=0)
+    bed = inst(4, "bed", 3.5, 1.0, room=-1)                     # seen beyond what room 0 covers yet
+    half = rooms()
+    half.labels[:, 50:99] = -1                                  # room 0 half explored
+    assert v.step(0, [d, bed], half, None).accepted is None
+    assert v.step(1, [d, bed], half, None).accepted is None
+    assert v.records[1].rejected is not None and v.records[1].rejected.step == 0    # same evidence: kept
+    # Same instances, same centres; only the room map grew: the verdict is made again, and now holds.
+    assert v.step(2, [d, bed], rooms(), None).accepted is not None
