@@ -73,8 +73,8 @@ def _check_of(reason: str) -> str:
 def attribute(result: dict[str, Any], truth: dict[str, Any], planner: dict[str, Any]) -> dict[str, Any]:
     """``{"cause", "detail", "ending", "candidates"}`` for one episode (``cause`` is None on success)."""
     cands = [dict(c, match=match(c.get("center_m"), truth)) for c in planner.get("candidates") or []]
-    compact = [{"id": c["id"], "match": c["match"], "state": c["state"], "reason": str(c.get("reason", ""))[:200]}
-               for c in cands]
+    compact = [{"id": c["id"], "match": c["match"], "state": c["state"], "center_m": c.get("center_m"),
+                "reason": str(c.get("reason", ""))[:200]} for c in cands]
     ending = ending_of(result, planner)
     out: dict[str, Any] = {"ending": ending, "candidates": compact, "cause": None, "detail": ""}
     if result.get("success"):

@@ -11,6 +11,8 @@ with the instances of its category in two passes:
    table) share almost no surface voxel, so passes 1-2 alone split big objects into several instances;
 4. else a new instance.
 
+No pass merges two things detected in the same frame: the detector already told them apart.
+
 Clouds are kept as sorted sets of packed voxel keys (bounded in size), so merging is a set union and the
 overlap a set intersection. Sub-sampling picks voxels by a hash of their key, the same choice in both
 clouds, so the overlap of two sub-sampled clouds estimates the overlap of the full ones without bias.
@@ -172,6 +174,7 @@ class Instance:
     lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
     hi: np.ndarray = field(default_factory=lambda: np.zeros(3))
     center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    seen_steps: set[int] = field(default_factory=set)   # frames with a detection of it (the newest 256)
 
     def refresh(self) -> None:
         self.lo, self.hi, self.center = extent(voxel_centres(self.voxels, self.voxel_m))
@@ -183,6 +186,9 @@ class Instance:
 
     def add_view(self, v: View, keep: int) -> None:
         self.n_views += 1
+        self.seen_steps.add(v.step)
+        if len(self.seen_steps) > 256:
+            self.seen_steps.discard(min(self.seen_steps))
         if self.last is None or v.step >= self.last.step:
             self.last = v
         self.views.append(v)
@@ -223,9 +229,15 @@ class InstanceStore:
         return len(self.instances)
 
     def match(self, category: str, voxels: np.ndarray, center: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-              exclude: int | None = None) -> tuple[int, str] | None:
-        """The instance a cloud belongs to and by which pass (``proximity``/``overlap``), or None."""
-        cands = [ins for ins in self.instances.values() if ins.category == category and ins.id != exclude]
+              exclude: int | None = None, seen_steps: set[int] | frozenset[int] = frozenset()
+              ) -> tuple[int, str] | None:
+        """The instance a cloud belongs to and by which pass (``proximity``/``overlap``), or None.
+
+        An instance detected in one of ``seen_steps`` (the frames the cloud was detected in) is never a
+        match: two detections of one frame are two objects, whatever their boxes and centres say (a row
+        of kitchen cabinets, seen side by side, must not fuse into one long cabinet)."""
+        cands = [ins for ins in self.instances.values() if ins.category == category and ins.id != exclude
+                 and not (seen_steps and ins.seen_steps & seen_steps)]
         if not cands:
             return None
         centres = np.array([ins.center[:2] for ins in cands])
@@ -265,8 +277,11 @@ class InstanceStore:
         self.instances[ins.id] = ins
         return ins
 
-    def merge_into(self, ins: Instance, voxels: np.ndarray, views: list[View], n_views: int | None = None) -> None:
+    def merge_into(self, ins: Instance, voxels: np.ndarray, views: list[View], n_views: int | None = None,
+                   seen_steps: set[int] | None = None) -> None:
         ins.voxels = self._bound(np.union1d(ins.voxels, voxels))
+        if seen_steps:
+            ins.seen_steps |= seen_steps
         for v in views:
             ins.add_view(v, self.best_views)
         if n_views is not None:  # absorbing an instance: its view count, not its kept views, is the truth
@@ -276,7 +291,7 @@ class InstanceStore:
     def integrate(self, obs: Observation, create: bool = True) -> tuple[int, str] | None:
         """Associate ``obs``; returns (instance id, ``new``/``proximity``/``overlap``), or None when it
         matched nothing and ``create`` is False."""
-        hit = self.match(obs.category, obs.voxels, obs.center, obs.lo, obs.hi)
+        hit = self.match(obs.category, obs.voxels, obs.center, obs.lo, obs.hi, seen_steps={obs.view.step})
         if hit is None:
             if not create:
                 return None
@@ -289,11 +304,12 @@ class InstanceStore:
     def _consolidate(self, ins: Instance) -> None:
         """After a merge the grown cloud may now match another instance of its category: fold it in."""
         while True:
-            hit = self.match(ins.category, ins.voxels, ins.center, ins.lo, ins.hi, exclude=ins.id)
+            hit = self.match(ins.category, ins.voxels, ins.center, ins.lo, ins.hi, exclude=ins.id,
+                             seen_steps=ins.seen_steps)
             if hit is None:
                 return
             other = self.instances.pop(hit[0])
-            self.merge_into(ins, other.voxels, other.views, other.n_views)
+            self.merge_into(ins, other.voxels, other.views, other.n_views, other.seen_steps)
             ins.first_step = min(ins.first_step, other.first_step)
             for k, v in other.intrinsic.items():
                 ins.intrinsic.setdefault(k, v)
@@ -302,11 +318,11 @@ class InstanceStore:
         """Move every instance of ``store`` that matches ``ins`` into it (promotion); returns their ids."""
         moved = []
         while True:
-            hit = store.match(ins.category, ins.voxels, ins.center, ins.lo, ins.hi)
+            hit = store.match(ins.category, ins.voxels, ins.center, ins.lo, ins.hi, seen_steps=ins.seen_steps)
             if hit is None:
                 return moved
             other = store.instances.pop(hit[0])
-            self.merge_into(ins, other.voxels, other.views, other.n_views)
+            self.merge_into(ins, other.voxels, other.views, other.n_views, other.seen_steps)
             ins.first_step = min(ins.first_step, other.first_step)
             moved.append(other.id)
 

@@ -58,7 +58,8 @@ class Decision:
 class EpisodeRunner:
     """Decision state of one goal on one robot."""
 
-    def __init__(self, goal: ParsedGoal, options: PlannerOptions, cfg: EpisodeConfig = EpisodeConfig()):
+    def __init__(self, goal: ParsedGoal, options: PlannerOptions, cfg: EpisodeConfig = EpisodeConfig(),
+                 label: str = ""):
         self.goal = goal_for_mode(goal, options)
         self.options = options
         ex = cfg.exploration
@@ -69,7 +70,7 @@ class EpisodeRunner:
                                room_override=options.room_override and options.mode != "vlfm")
         self.cfg = cfg
         self.explorer = Explorer(ex)
-        self.verifier = Verifier(self.goal, options, cfg.verify)
+        self.verifier = Verifier(self.goal, options, cfg.verify, label)
         self.stuck = StuckMonitor(cfg.motion)
         self.last_step = -1
         self.steps = 0

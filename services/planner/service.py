@@ -363,7 +363,7 @@ class Planner:
             if rec.state is not EpisodeState.PARSING:      # cancelled or replaced while parsing
                 return rec
             rec.parsed = parsed
-            rec.runner = EpisodeRunner(parsed, options, self.cfg)
+            rec.runner = EpisodeRunner(parsed, options, self.cfg, label=f"{rec.robot}/{rec.episode_id or rec.goal_id}")
             rec.state = EpisodeState.EXPLORING
             rec.reason = "waiting for the first map state"
             rec.updated_s = time.time()
@@ -488,7 +488,7 @@ class Planner:
             # context around the robot), keeping the step count and the rejections for the record.
             old = rec.runner
             rec.earlier_rejections.extend(old.rejections())
-            fresh = EpisodeRunner(rec.parsed, rec.options, self.cfg)
+            fresh = EpisodeRunner(rec.parsed, rec.options, self.cfg, label=f"{rec.robot}/{rec.episode_id or rec.goal_id}")
             fresh.last_step, fresh.steps = old.last_step, old.steps
             fresh.vqa_calls, fresh.vqa_failures = old.vqa_calls, old.vqa_failures
             rec.runner = fresh

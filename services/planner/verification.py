@@ -167,10 +167,13 @@ class Candidate:
     confirmed: bool = False
     verdicts: list[str] = field(default_factory=list)   # "step N check: verdict", oldest first
 
-    def note(self, step: int, text: str) -> None:
-        if not self.verdicts or not self.verdicts[-1].endswith(text):
-            self.verdicts.append(f"step {step} {text}")
-            log.info("candidate %s #%d: step %d %s", self.category, self.instance_id, step, text)
+    def note(self, step: int, text: str, label: str = "") -> None:
+        """Record a verdict; one already among the last few is not repeated (a rejection judged again
+        on grown evidence often says the same)."""
+        if any(v.split(" ", 2)[2] == text for v in self.verdicts[-4:]):
+            return
+        self.verdicts.append(f"step {step} {text}")
+        log.info("%s candidate %s #%d: step %d %s", label, self.category, self.instance_id, step, text)
 
     @property
     def state(self) -> str:
@@ -340,7 +343,9 @@ class VerifyOutcome:
 class Verifier:
     """Runs the pipeline over every candidate of a goal, step after step."""
 
-    def __init__(self, goal: ParsedGoal, options: PlannerOptions, cfg: VerifyConfig = VerifyConfig()):
+    def __init__(self, goal: ParsedGoal, options: PlannerOptions, cfg: VerifyConfig = VerifyConfig(),
+                 label: str = ""):
+        self.label = label          # robot/episode, for the log
         self.goal = goal
         self.options = options
         self.cfg = cfg
@@ -364,7 +369,7 @@ class Verifier:
         rec.rejected = Rejection(instance_id=inst.id, category=inst.category, reason=reason[:500], step=step,
                                  center_m=[round(float(v), 3) for v in inst.center_m])
         rec.evidence = evidence
-        rec.note(step, f"rejected: {reason}")
+        rec.note(step, f"rejected: {reason}", self.label)
 
     def candidate_log(self) -> list[dict]:
         """Every instance of the target's category seen so far, its state and the checks' verdicts."""
@@ -379,7 +384,7 @@ class Verifier:
                 rec.category, rec.first_step = inst.category, step
             rec.center_m = (float(inst.center_m[0]), float(inst.center_m[1]), float(inst.center_m[2]))
             if inst.confirmed and not rec.confirmed:
-                rec.note(step, "category confirmed")
+                rec.note(step, "category confirmed", self.label)
             rec.confirmed = bool(inst.confirmed)
 
     def step(self, step: int, instances: Sequence[InstanceSummary], rooms: RoomView | None, ask: Ask | None
@@ -436,7 +441,7 @@ class Verifier:
                     if out.focus is None:
                         out.focus = inst
                     continue
-                rec.note(step, f"intrinsic passed: {chk.reason}")
+                rec.note(step, f"intrinsic passed: {chk.reason}", self.label)
             if self.options.verify_extrinsic:
                 ev = evidence_of(inst, self.goal, instances, rooms, self.cfg)
                 res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
@@ -463,7 +468,7 @@ class Verifier:
                 step: int) -> VerifyOutcome:
         rec.accepted = True
         rec.detail = detail
-        rec.note(step, f"accepted: {detail}")
+        rec.note(step, f"accepted: {detail}", self.label)
         self.accepted_id = inst.id
         out.accepted = inst
         return out

@@ -83,20 +83,32 @@ def _obs(cat: str, center, size=(0.5, 0.5, 0.5), n=2000, step=0, confirmed=True,
 def test_association_passes_and_promotion():
     m = InstanceMap()
     assert m.integrate(_obs("chair", (1, 1, 0.4)))[1] == "new"
-    assert m.integrate(_obs("chair", (1.1, 1.05, 0.4), seed=1))[1] == "proximity"
+    assert m.integrate(_obs("chair", (1.1, 1.05, 0.4), step=1, seed=1))[1] == "proximity"
     # Same object seen as a bigger cloud whose centre moved 0.35 m: voxel overlap merges it.
-    iid, how = m.integrate(_obs("chair", (1.4, 1.0, 0.4), size=(1.4, 0.5, 0.5), n=8000, seed=2))
+    iid, how = m.integrate(_obs("chair", (1.4, 1.0, 0.4), size=(1.4, 0.5, 0.5), n=8000, step=2, seed=2))
     assert how in ("overlap", "footprint") and len(m.landmarks) == 1
     assert m.integrate(_obs("chair", (3, 3, 0.4)))[1] == "new"
     assert m.integrate(_obs("table", (1, 1, 0.4)))[1] == "new"  # other category: never merged
     # Unconfirmed observations wait apart; a confirmed sighting promotes them.
     m.integrate(_obs("lamp", (5, 5, 1.0), confirmed=False))
     assert len(m.observations) == 1 and not any(s.category == "lamp" for s in m.summaries())
-    m.integrate(_obs("lamp", (5.05, 5, 1.0), confirmed=True, seed=3))
+    m.integrate(_obs("lamp", (5.05, 5, 1.0), confirmed=True, step=3, seed=3))
     assert len(m.observations) == 0 and m.promoted == 1
     lamp = [s for s in m.summaries() if s.category == "lamp"][0]
     assert lamp.n_views == 2
     assert len(m.landmarks) == 4
+
+
+def test_two_detections_of_one_frame_never_fuse():
+    """A row of kitchen cabinets seen side by side: boxes touching, centres 0.2 m apart (partial views),
+    yet the detector gave two masks in one frame, so they are two instances; seen again later, each
+    view goes to its own."""
+    m = InstanceMap()
+    a = m.integrate(_obs("kitchen cabinet", (1.0, 1.0, 0.45), size=(0.6, 0.5, 0.9), step=5))
+    b = m.integrate(_obs("kitchen cabinet", (1.2, 1.0, 0.45), size=(0.6, 0.5, 0.9), step=5, seed=1))
+    assert a[1] == b[1] == "new" and a[0] != b[0] and len(m.landmarks) == 2
+    again = m.integrate(_obs("kitchen cabinet", (1.02, 1.0, 0.45), size=(0.6, 0.5, 0.9), step=6, seed=2))
+    assert again[1] != "new" and len(m.landmarks) == 2     # a later view still merges with one of them
 
 
 def test_overlap_subsampling_is_consistent():
