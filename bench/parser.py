@@ -3,7 +3,8 @@
 Parses the hand-written caption sets in tests/data/parser (or ``--set FILE.jsonl``) with one backend,
 cold cache, after the pipeline has loaded, and prints wall latency and CPU time per caption (median,
 p95; CPU time is the figure to trust on a shared machine), captions/s and the scores
-(relation F1, context F1, colour/shape accuracy) per set. ``--backend llm`` measures whatever
+(relation F1, context F1, colour/shape accuracy, part and negation F1, rows that expect a relation and
+got none) per set, and per form for the rows that carry a ``form`` tag. ``--backend llm`` measures whatever
 OpenAI-compatible endpoint ``CNAV_LLM_PARSER_LLM_URL`` / ``_LLM_MODEL`` name (slow: use ``--limit``).
 """
 
@@ -35,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from contextnav.cli import CliError
     from services.llm_parser.backends.llm import LLMParser
     from services.llm_parser.backends.rules import RulesParser
-    from services.llm_parser.evaluation import load_rows, score
+    from services.llm_parser.evaluation import load_rows, score, score_by_form
     from services.llm_parser.goal_text import GoalText
     from services.llm_parser.nlp import clear_cache
     from services.llm_parser.settings import Settings
@@ -63,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     lat_ms: list[float] = []
     cpu_ms: list[float] = []
     scores: dict[str, dict] = {}
+    forms: dict[str, dict] = {}
     fallbacks = 0
     repeat = args.repeat if args.backend == "rules" else 1
     t_all = time.perf_counter()
@@ -82,6 +84,9 @@ def run(args: argparse.Namespace) -> int:
                     parsed.append((r, out))
                     fallbacks += out.backend != args.backend
         scores[name] = score(parsed).summary()
+        tagged = [(r, out) for r, out in parsed if r.get("form")]
+        if tagged:
+            forms[name] = {f: sc.summary() for f, sc in score_by_form(tagged).items()}
     wall_s = time.perf_counter() - t_all
     lat = summarize(lat_ms)
     cpu = summarize(cpu_ms)
@@ -90,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
               "captions_per_s": round(n / wall_s, 2) if wall_s > 0 else 0.0,
               "latency_ms": {k: round(v, 3) for k, v in lat.items() if k != "n"},
               "cpu_ms": {k: round(v, 3) for k, v in cpu.items() if k != "n"}, "fallbacks": fallbacks,
-              "scores": scores}
+              "scores": scores, "forms": forms}
     if args.json:
         print(json.dumps(result))
         return 0
@@ -99,7 +104,19 @@ def run(args: argparse.Namespace) -> int:
     print(table(["metric", "median", "p95"], [["wall latency per caption (ms)", lat["median"], lat["p95"]],
                                               ["CPU time per caption (ms)", cpu["median"], cpu["p95"]]]))
     print(f"captions/s: {result['captions_per_s']}   fallbacks to rules: {fallbacks}")
-    print(table(["set", "rows", "relation F1", "context F1", "colour acc", "shape acc"],
-                [[k, v["rows"], v["relation_f1"], v["context_f1"], v["color_accuracy"], v["shape_accuracy"]]
-                 for k, v in scores.items()]))
+    print(_score_table("set", scores))
+    for name, per_form in forms.items():
+        print(_score_table(f"{name}: form", per_form))
     return 0
+
+
+def _score_table(key: str, scores: dict[str, dict]) -> str:
+    return table([key, "rows", "relation F1", "context F1", "colour acc", "shape acc", "part F1", "negation F1",
+                  "no relation"],
+                 [[k, v["rows"], v["relation_f1"], v["context_f1"], v["color_accuracy"], v["shape_accuracy"],
+                   _or_na(v["part_f1"]), _or_na(v["negation_f1"]), v["rows_without_relation"]]
+                  for k, v in scores.items()])
+
+
+def _or_na(v: float | None) -> float | str:
+    return "n/a" if v is None else v

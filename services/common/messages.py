@@ -161,6 +161,10 @@ class Intrinsic(Message):
 class AttributeQuestion(Message):
     atype: AttributeType
     q: str = Field(min_length=3, max_length=300, description="Yes/no question naming target and value")
+    value: str | None = Field(
+        default=None, max_length=64,
+        description="The attribute value the question asks about, when it is not the goal's own intrinsic value "
+                    "of that type (questions of part and negated attributes); None: ParsedGoal.intrinsic's")
 
 
 class Relation(Message):
@@ -171,6 +175,26 @@ class Relation(Message):
     rtype: RelationType
 
 
+class PartAttribute(Message):
+    """An attribute of a part of the target, not of the target as a whole: "a sofa with green cushions" is
+    part "cushions", color "green", and leaves ``Intrinsic.color`` empty. ``questions`` ask a VLM about the
+    part of the outlined target ("Does the sofa have green cushions?")."""
+
+    part: Name = Field(description="The part's noun as written, compounds kept, no determiner or attribute")
+    atype: AttributeType
+    value: str = Field(min_length=1, max_length=64)
+    questions: list[AttributeQuestion] = Field(default_factory=list, max_length=8)
+
+
+class NegatedAttribute(Message):
+    """An attribute the description denies the target ("neither red nor blue": two of these). A candidate
+    the VLM answers Yes to in any of ``questions`` is not the target."""
+
+    atype: AttributeType
+    value: str = Field(min_length=1, max_length=64)
+    questions: list[AttributeQuestion] = Field(default_factory=list, max_length=8)
+
+
 class ParsedGoal(Message):
     target: Name = Field(description="Target category, exactly as given")
     caption: str = Field(min_length=1, max_length=2000)
@@ -179,6 +203,20 @@ class ParsedGoal(Message):
     context: dict[str, list[str]] = Field(
         default_factory=dict, description="Canonical label -> raw phrases; the target keyed by its exact string")
     relations: list[Relation] = Field(default_factory=list, max_length=32)
+    part_attributes: list[PartAttribute] = Field(
+        default_factory=list, max_length=16,
+        description="Colours/shapes of the target's parts ('a lamp with a beige shade'); never in intrinsic")
+    negated_attributes: list[NegatedAttribute] = Field(
+        default_factory=list, max_length=16,
+        description="Attributes the target does not have ('not the white one'): a Yes to one rejects a candidate")
+    negated_relations: list[Relation] = Field(
+        default_factory=list, max_length=16,
+        description="Relations the description rules out ('not the one by the window'), same (ref, tgt, rtype) "
+                    "meaning as relations: a candidate for which one holds is rejected")
+    negated_context: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="Canonical label -> raw phrases of objects named only in negated relations: detected, "
+                    "but never required near the target")
     backend: Name = Field(default="rules", description="Which parser backend produced this")
     warnings: list[str] = Field(default_factory=list)
 
@@ -188,12 +226,19 @@ class ParsedGoal(Message):
         for r in self.relations:
             if r.ref not in known or r.tgt not in known:
                 raise ValueError(f"relation {r.ref}->{r.tgt} names an object not in target/context")
+        known |= set(self.negated_context)
+        for r in self.negated_relations:
+            if r.ref not in known or r.tgt not in known:
+                raise ValueError(f"negated relation {r.ref}->{r.tgt} names an object not in "
+                                 "target/context/negated_context")
         return self
 
     @property
     def prompts(self) -> list[str]:
-        """Detector prompt list: target first, then canonical context objects."""
-        return [self.target] + [c for c in self.context if c != self.target]
+        """Detector prompt list: target first, then canonical context objects, then the objects of
+        negated relations (a denied relation can only be checked on objects that were detected)."""
+        out = [self.target] + [c for c in self.context if c != self.target]
+        return out + [c for c in self.negated_context if c not in out]
 
 
 class PlannerOptions(Message):
