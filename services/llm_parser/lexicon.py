@@ -286,6 +286,12 @@ people child kid boy girl someone light's daylight sunlight shadow glow reflecti
 upstairs downstairs inside outside interior exterior
 """))
 
+# Regions of an object that another object can be on or at ("on the top", "on its surface"): with no
+# "of X" after them they refer to the object the sentence is about. All are also NON_OBJECTS.
+OBJECT_REGIONS: frozenset[str] = frozenset(_words("""
+top surface side edge end corner front back bottom middle center centre
+"""))
+
 # Multi-word places that contain object words ("living room", "dining room") and must not match.
 NON_OBJECT_PHRASES: tuple[str, ...] = (
     "living room", "dining room", "family room", "sitting room", "guest room", "laundry room",

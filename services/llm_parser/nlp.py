@@ -52,6 +52,7 @@ class Word:
     pos: str  # universal POS tag
     start_char: int
     end_char: int
+    tag: str = ""  # Penn Treebank tag (NNS: plural noun, VBN: past participle, ...)
 
     @property
     def is_punct(self) -> bool:
@@ -88,14 +89,33 @@ def _words(text: str) -> list[Word]:
             nxt = toks[i + 1]
             out.append(Word(text=prev.text + "-" + nxt.text, lower=(prev.text + "-" + nxt.text).lower(),
                             lemma=prev.lower + "-" + nxt.lemma_.lower(), pos=nxt.pos_,
-                            start_char=prev.start_char, end_char=nxt.idx + len(nxt.text)))
+                            start_char=prev.start_char, end_char=nxt.idx + len(nxt.text), tag=nxt.tag_))
             i += 2
             continue
-        lemma = t.lemma_.lower() if t.pos_ in ("NOUN", "PROPN") else t.text.lower()
-        out.append(Word(text=t.text, lower=t.text.lower(), lemma=lemma, pos=t.pos_, start_char=t.idx,
-                        end_char=t.idx + len(t.text)))
+        pos, tag, lemma = t.pos_, t.tag_, t.lemma_.lower()
+        if _noun_in_compound(toks, i):
+            pos, tag, lemma = "NOUN", "NN", t.text.lower()
+        if pos not in ("NOUN", "PROPN"):
+            lemma = t.text.lower()
+        out.append(Word(text=t.text, lower=t.text.lower(), lemma=lemma, pos=pos, start_char=t.idx,
+                        end_char=t.idx + len(t.text), tag=tag))
         i += 1
     return out
+
+
+def _noun_in_compound(toks: list[Any], i: int) -> bool:
+    """A word tagged as a verb inside a noun compound ("glass display shelf", "glass shower door").
+
+    Agreement decides: a base-form verb (VB) cannot follow its subject directly, and a plural-present
+    verb (VBP) cannot have a singular noun (NN) as its subject, so between a noun and another noun such
+    a "verb" is the middle noun of a compound. ("kids display drawings" keeps its verb: NNS + VBP.)
+    """
+    if not 0 < i < len(toks) - 1:
+        return False
+    prev, t, nxt = toks[i - 1], toks[i], toks[i + 1]
+    if t.pos_ != "VERB" or nxt.pos_ not in ("NOUN", "PROPN") or prev.pos_ not in ("NOUN", "PROPN"):
+        return False
+    return t.tag_ == "VB" or (t.tag_ == "VBP" and prev.tag_ in ("NN", "NNP"))
 
 
 def noun_chunks(text: str) -> list[str]:

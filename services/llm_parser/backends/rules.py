@@ -72,7 +72,7 @@ _add("near", "next to", "beside", "besides", "by", "near", "nearby", "near to", 
      "nearest to", "adjacent to", "alongside", "along", "around", "against", "at", "by the side of",
      "at the side of", "on the side of", "on either side of", "on both sides of", "on each side of",
      "at the foot of", "at the end of", "at the head of", "at the bottom of", "across from", "opposite",
-     "opposite to", "opposite of", "facing", "at the edge of", "on either side", "on both sides",
+     "opposite to", "opposite of", "facing", "faces", "face", "faced", "at the edge of", "on either side", "on both sides",
      "on each side", "on both sides", "on either side", "right by", "neighboring", "neighbouring", "not far from",
      "a few steps from", "within reach of", "to the side of", "next door to", "flank", "flanks", "flanking")
 _add("near", "flanked by", "surrounded by", "accompanied by", "framed by", passive=True)
@@ -85,6 +85,8 @@ _add("behind", "behind", "in back of", "at the back of", "in the back of", "at t
      "back of")
 _add("between", "between", "in between", "in the middle of", "amid", "amidst", "among", "amongst")
 _MAX_REL = max(len(k) for k in _REL)
+# Relation words that are also common nouns ("the face of the clock"): relations only as verbs.
+_VERB_ONLY = frozenset({("face",), ("faces",), ("faced",)})
 # Elliptical uses without an object ("a dresser with a mirror on top", "with a lamp nearby").
 _ELLIPTIC = frozenset({("on", "top"), ("on", "it"), ("nearby",), ("above",), ("below",), ("underneath",),
                        ("beneath",), ("behind",), ("in", "front"), ("beside",), ("next", "to"),
@@ -188,7 +190,8 @@ def _frame_phrases(words: list[Word]) -> list[FramePhrase]:
             if not got and not (lw in _FRAME_INTENS):
                 break
             k += 1
-        if not pos or k == j:
+        # "on the top": the top of an object ("a clock on the top"), not of the image.
+        if not pos or k == j or (words[i].lower == "on" and set(pos) == {"v"}):
             i += 1
             continue
         if k < n and words[k].lower in _FRAME_AREA:
@@ -214,11 +217,16 @@ def _frame_phrases(words: list[Word]) -> list[FramePhrase]:
     return out
 
 
-def _is_color_start(w: Word) -> bool:
-    lw = w.lower
+def _colored_base(lw: str) -> str | None:
+    """"honey-colored" -> "honey": a "-colored" compound names a colour whatever its first part is."""
     if lw.endswith(("-colored", "-coloured")):
-        lw = lw.rsplit("-", 1)[0]
-    return lx.is_color_word(lw) or lw in lx.COLOR_MODIFIERS
+        base = lw.rsplit("-", 1)[0]
+        return base if base.replace("-", "").isalpha() else None
+    return None
+
+
+def _is_color_start(w: Word) -> bool:
+    return lx.is_color_word(w.lower) or w.lower in lx.COLOR_MODIFIERS or _colored_base(w.lower) is not None
 
 
 def _color_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, str]]:
@@ -240,8 +248,8 @@ def _color_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, s
                 toks.append(lw)
                 has_color = True
                 j += 1
-            elif lw.endswith(("-colored", "-coloured")) and lx.is_color_word(lw.rsplit("-", 1)[0]):
-                toks.append(lw.rsplit("-", 1)[0])
+            elif _colored_base(lw) is not None:
+                toks.append(_colored_base(lw))
                 has_color = True
                 j += 1
             elif lw in lx.COLOR_MODIFIERS and j + 1 < n and (_is_color_start(words[j + 1])):
@@ -315,7 +323,7 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
             i += 1
             continue
         lw = words[i].lower
-        if lw in PRONOUNS or (lw == "one" and i > 0 and words[i - 1].lower in ("the", "this", "that")):
+        if lw in PRONOUNS or _pro_one(words, i):
             out.append(Mention(i, i + 1, lw, None, "pronoun"))
             i += 1
             continue
@@ -353,14 +361,51 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
             i = hit.end
         else:
             i += 1
-    # A mention right before another is a noun modifier ("sofa cushion", "glass table"), not an object.
+    # Only the last noun of a compound is an object: "sofa cushion", "glass display shelf", "coffee table
+    # book"; the nouns before it modify it.
     kept: list[Mention] = []
     for k, m in enumerate(out):
-        nxt = out[k + 1] if k + 1 < len(out) else None
-        if nxt is not None and nxt.start == m.end and not m.is_pronoun and nxt.kind == "object":
+        nxt = next((o for o in out[k + 1:] if o.kind == "object"), None)
+        if not m.is_pronoun and nxt is not None and _same_compound(words, m.end, nxt.start):
+            continue
+        if _material_use(words, m):
             continue
         kept.append(m)
     return kept
+
+
+def _same_compound(words: list[Word], a: int, b: int) -> bool:
+    """True if words[a:b] (between two mentions) are nouns only, so both mentions are one compound."""
+    return all(words[k].pos in ("NOUN", "PROPN") for k in range(a, b))
+
+
+def _material_use(words: list[Word], m: Mention) -> bool:
+    """A one-word mention that names a material in use, not an object: "the frame is black iron", "a
+    shelf of dark glass": a singular material noun that is a copula's complement or the object of
+    "of"/"in"/"from" (through colours and adjectives). With a determiner it is an object ("a glass")."""
+    if m.end - m.start != 1 or m.kind != "object":
+        return False
+    w = words[m.start]
+    if w.lemma not in lx.MATERIALS or w.lower != w.lemma:
+        return False
+    k = m.start - 1
+    while k >= 0 and (_is_color_start(words[k]) or words[k].pos == "ADJ" or words[k].lemma in lx.MATERIALS):
+        k -= 1
+    return k >= 0 and (words[k].lower in ("of", "in", "from") or words[k].pos == "AUX")
+
+
+def _pro_one(words: list[Word], i: int) -> bool:
+    """"one" standing for a noun ("the one by the window", "the grey one"), not the numeral ("one lamp",
+    "one of the chairs")."""
+    if words[i].lower != "one":
+        return False
+    if i + 1 < len(words) and (words[i + 1].pos in ("NOUN", "PROPN", "ADJ", "NUM") or words[i + 1].lower == "of"):
+        return False
+    k = i - 1
+    while k >= 0 and (words[k].pos == "ADJ" or _is_color_start(words[k]) or lx.is_shape_word(words[k].lower)
+                      or words[k].lemma in lx.MATERIALS):
+        k -= 1
+    return k >= 0 and words[k].lower in ("the", "this", "that", "a", "another")
 
 
 def _maybe_object(w: Word) -> bool:
@@ -395,6 +440,8 @@ def _relation_phrases(words: list[Word], blocked: set[int]) -> list[RelPhrase]:
         hit = None
         for size in range(min(_MAX_REL, n - i), 0, -1):
             key = tuple(w.lower for w in words[i:i + size])
+            if key in _VERB_ONLY and words[i].pos != "VERB":
+                continue
             if key in _REL and not any(k in blocked for k in range(i, i + size)):
                 hit = (size, *_REL[key])
                 break
@@ -429,6 +476,14 @@ def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], 
         if w.pos in ("NOUN", "PROPN") and k + 1 < stop and (k + 1 in by_start or words[k + 1].pos == "NOUN"):
             k += 1
             continue
+        # A quantity, part or region of the object: "a row of coat hooks", "the surface of the dresser".
+        if w.pos in ("NOUN", "PROPN") and k + 2 < stop and words[k + 1].lower == "of":
+            k += 2
+            continue
+        # A participle modifying the object: "stacked storage boxes", "folded towels".
+        if w.tag in ("VBN", "VBG") and k + 1 < stop and (k + 1 in by_start or words[k + 1].pos in ("NOUN", "ADJ")):
+            k += 1
+            continue
         if (w.lower in DETERMINERS or w.pos in ("ADJ", "NUM", "DET") or lx.is_color_word(w.lower)
                 or w.lower in lx.COLOR_MODIFIERS or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower)
                 or w.lower in ("and", ",", "-", "'s", "very", "quite", "rather", "sized", "looking")):
@@ -449,7 +504,7 @@ def _attach_objects(a: Analysis) -> None:
         first = _mention_starting_after(mentions, r.end, words, sent_end, starts)
         if first is None:
             key = tuple(w.lower for w in words[r.start:r.end])
-            r.elliptic = key in _ELLIPTIC or key[-1:] in {("top",), ("nearby",)}
+            r.elliptic = key in _ELLIPTIC or key[-1:] in {("top",), ("nearby",)} or _region_of_owner(words, r.end)
             continue
         r.objects.append(first)
         if r.rtype == "between" or first.kind != "pronoun":
@@ -475,6 +530,15 @@ def _attach_objects(a: Analysis) -> None:
                     last = nxt
                     continue
                 break
+
+
+def _region_of_owner(words: list[Word], j: int) -> bool:
+    """"a nightstand with a clock on the top", "... on the surface": a region of an object with no
+    "of X" after it is a region of the object the sentence is about (the relation is elliptic)."""
+    if j < len(words) and words[j].lower in ("the", "its", "their"):
+        j += 1
+    return (j < len(words) and words[j].lemma in lx.OBJECT_REGIONS
+            and not (j + 1 < len(words) and words[j + 1].lower == "of"))
 
 
 def _starts_relation(a: Analysis, k: int) -> bool:
