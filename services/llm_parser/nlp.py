@@ -104,18 +104,33 @@ def _words(text: str) -> list[Word]:
 
 
 def _noun_in_compound(toks: list[Any], i: int) -> bool:
-    """A word tagged as a verb inside a noun compound ("glass display shelf", "glass shower door").
+    """A word the tagger took for a verb or adverb that is a noun by its place in a noun phrase: the
+    middle of a compound ("glass display shelf", "glass shower door"), or a phrase's head.
 
     Agreement decides: a base-form verb (VB) cannot follow its subject directly, and a plural-present
     verb (VBP) cannot have a singular noun (NN) as its subject, so between a noun and another noun such
     a "verb" is the middle noun of a compound. ("kids display drawings" keeps its verb: NNS + VBP.)
     """
+    if _adverb_closing_noun_phrase(toks, i):
+        return True
     if not 0 < i < len(toks) - 1:
         return False
     prev, t, nxt = toks[i - 1], toks[i], toks[i + 1]
     if t.pos_ != "VERB" or nxt.pos_ not in ("NOUN", "PROPN") or prev.pos_ not in ("NOUN", "PROPN"):
         return False
     return t.tag_ == "VB" or (t.tag_ == "VBP" and prev.tag_ in ("NN", "NNP"))
+
+
+def _adverb_closing_noun_phrase(toks: list[Any], i: int) -> bool:
+    """"a mesh back and red armrests": an adverb right after a determiner and its noun/adjective
+    modifiers, at the end of the phrase, is the phrase's head noun (a determiner needs a noun)."""
+    t = toks[i]
+    if t.tag_ != "RB" or i + 1 < len(toks) and toks[i + 1].pos_ not in ("CCONJ", "PUNCT"):
+        return False
+    k = i - 1
+    while k >= 0 and toks[k].pos_ in ("NOUN", "ADJ") and toks[k].tag_ not in ("NNS", "NNPS"):
+        k -= 1
+    return k < i - 1 and k >= 0 and toks[k].pos_ == "DET"
 
 
 def noun_chunks(text: str) -> list[str]:

@@ -20,11 +20,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from services.common.messages import Intrinsic, ParsedGoal, Relation, RelationType
+from services.common.messages import (AttributeType, Intrinsic, NegatedAttribute, ParsedGoal, PartAttribute,
+                                      Relation, RelationType)
 from services.llm_parser import lexicon as lx
 from services.llm_parser.goal_text import GoalText
+from services.llm_parser.negation import Scope, alternatives, in_scope, negation_scopes
 from services.llm_parser.nlp import Word, words_of
-from services.llm_parser.questions import template_questions
+from services.llm_parser.questions import negated_attribute, part_attribute, template_questions
 from services.llm_parser.relation_set import RelationSet
 
 NAME = "rules"
@@ -148,6 +150,7 @@ class Analysis:
     sentence_of: list[int]
     ignored: list[str] = field(default_factory=list)  # instruction-like sentences left out
     ignored_spans: list[tuple[int, int]] = field(default_factory=list)  # their character spans
+    negations: list[Scope] = field(default_factory=list)  # word spans a negation cue denies
 
 
 # --------------------------------------------------------------------------------------------------
@@ -555,6 +558,7 @@ class _Resolver:
         self.words = a.words
         self.end_at = {m.end: m for m in a.mentions}
         self.start_at = {m.start: m for m in a.mentions}
+        self.word_mention = {k: m for m in a.mentions for k in range(m.start, m.end)}
         self.object_ids = {id(o) for r in a.relations for o in r.objects}
         self.rel_spans = {(r.start, r.end) for r in a.relations}
         self.rel_end_at = {r.end: r for r in a.relations}
@@ -738,8 +742,16 @@ _PREDICATIVE_SKIP = frozenset({"is", "are", "was", "were", "be", "being", "been"
                                "appear", "seems", "seem", "painted", "colored", "coloured", "finished",
                                "upholstered", "done", "mostly", "mainly", "primarily", "predominantly",
                                "entirely", "all", "completely", "very", "quite", "rather", "pretty", "a", "an",
-                               "the", "in", "of", "shade", "color", "colour", "tone", "hue", "and", "fully",
-                               "largely", "also", "both", "clearly", "its", "it"})
+                               "the", "in", "of", "from", "shade", "color", "colour", "tone", "hue", "and", "fully",
+                               "largely", "also", "both", "clearly", "its", "it", "not", "n't", "never", "neither",
+                               "nor", "but"})
+
+
+def _describes(w: Word) -> bool:
+    """A word that can stand in a row of predicates before a colour: "wooden, light brown", "round, not
+    square", "metal, painted olive green" (adjectives, colours, shapes, materials, participles)."""
+    return (w.pos == "ADJ" or w.tag == "VBN" or w.lemma in lx.MATERIALS or _is_color_start(w)
+            or lx.is_shape_word(w.lower))
 
 
 def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Mention | None:
@@ -788,11 +800,137 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
             return res.nearest_before(k, lo)
         if w.lower == "," and k - 1 >= lo and k in res.end_at:
             return res.end_at[k]
-        if w.lower in _PREDICATIVE_SKIP or w.pos in ("ADV", "AUX") or (w.pos == "ADJ" and w.lower != "its"):
+        if w.lower == "," and k - 1 >= lo and _describes(words[k - 1]):
+            k -= 1  # a row of predicates: "is wooden, light brown"
+            continue
+        if w.lower in _PREDICATIVE_SKIP or w.pos in ("ADV", "AUX") or (w.pos == "ADJ" and w.lower != "its") \
+                or w.tag == "VBN" or w.lemma in lx.MATERIALS:
+            k -= 1  # "made of pale grey stone", "glazed in turquoise", "is metal, painted olive green"
+            continue
+        return None
+    return None
+
+
+@dataclass
+class _Part:
+    """An attribute span that describes a part of ``owner`` ("a sofa with green cushions")."""
+
+    owner: Mention
+    noun: str  # the part as written, compounds kept ("seat cushion")
+    phrase: str  # the part with its attributes, for questions ("black metal legs")
+    plural: bool
+
+
+def _np_word(w: Word) -> bool:
+    """A word that can sit inside a noun phrase before or at its head."""
+    return (w.pos in ("NOUN", "PROPN", "ADJ", "NUM", "DET") or w.tag in ("VBN", "VBG") or _is_color_start(w)
+            or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower) or w.lower == "-")
+
+
+def _np_start(words: list[Word], k: int, lo: int) -> int:
+    """First word of the noun phrase whose word ``k`` is in it (possessives excluded: "its", "X's")."""
+    while k - 1 >= lo and _np_word(words[k - 1]) and words[k - 1].lower not in ("its", "their", "'s"):
+        k -= 1
+    return k
+
+
+def _head_after(words: list[Word], end: int) -> int | None:
+    """Head noun of the noun phrase an attribute span precedes: "green cushions", "black metal legs",
+    "red seat cushion" (the last noun of the noun run); None if no noun follows inside the phrase."""
+    k, n = end, len(words)
+    while k < n and words[k].pos not in ("NOUN", "PROPN") and (
+            words[k].pos == "ADJ" or words[k].tag in ("VBN", "VBG") or _is_color_start(words[k])
+            or lx.is_shape_word(words[k].lower) or words[k].lower == "-"):
+        k += 1
+    if k >= n or words[k].pos not in ("NOUN", "PROPN"):
+        return None
+    while k + 1 < n and words[k + 1].pos in ("NOUN", "PROPN"):
+        k += 1
+    return k
+
+
+def _subject_before(a: Analysis, start: int, lo: int) -> int | None:
+    """Head noun of the subject a predicative attribute at ``start`` is said of ("its handles are
+    black" -> handles), by the same walk back as the predicative owner; None if there is none."""
+    words = a.words
+    k = start - 1
+    while k >= lo:
+        w = words[k]
+        if w.pos in ("NOUN", "PROPN"):
+            return k
+        if w.lower in _PREDICATIVE_SKIP - {"its", "it", "the", "a", "an"} or w.pos in ("ADV", "AUX") \
+                or (w.lower == "," and k - 1 >= lo and _describes(words[k - 1])) or w.pos == "ADJ":
             k -= 1
             continue
         return None
     return None
+
+
+def _possessor(a: Analysis, np_start: int, lo: int, res: _Resolver) -> Mention | None:
+    """Who owns the noun phrase at ``np_start``: "its" / "their" (the target), "the sofa's", or the
+    owner of a "with"/"has" list it belongs to ("a bed with a white headboard and grey sheets")."""
+    words = a.words
+    k = np_start - 1
+    if k < lo:
+        return None
+    if words[k].lower in ("its", "their"):
+        return res.start_at.get(k) or Mention(k, k + 1, words[k].lower, None, "pronoun")
+    if words[k].lower == "'s":
+        return res.end_at.get(k)
+    while k >= lo:
+        w = words[k]
+        if w.lower in WITH_MARKERS:
+            return res.owner_of_marker(k, lo)
+        if w.lower in ("and", ",") or _np_word(w):
+            k -= 1
+            continue
+        return None
+    return None
+
+
+def _part_of(a: Analysis, start: int, end: int, res: _Resolver) -> _Part | None:
+    """The part an attribute span at [start, end) describes, with its owner; None when it describes a
+    whole object (the target or another one) or a pattern ("blue with white accents")."""
+    words = a.words
+    lo, _ = res.sentence_bounds(start)
+    head = _head_after(words, end)
+    if head is not None:  # attributive: "a sofa with green cushions", "its red legs"
+        if _placed_on_owner(a, head + 1):
+            return None  # "a desk with a red lamp on it": an object placed on the owner, not a part of it
+        np_start = _np_start(words, start, lo)
+        phrase_start = next((k for k in range(np_start, start) if words[k].pos not in ("DET", "NUM")), start)
+    else:  # predicative: "its handles are black", "the lamp's shade is pale green"
+        head = _subject_before(a, start, lo)
+        if head is None:
+            return None
+        np_start = _np_start(words, head, lo)
+        phrase_start = None
+        of_part = np_start - 2
+        if of_part >= lo and words[np_start - 1].lower == "of" and head in res.word_mention \
+                and words[of_part].pos in ("NOUN", "PROPN") and of_part not in res.word_mention:
+            # "the legs of the table are black": the part is the noun before "of", the owner after it
+            return _Part(res.word_mention[head], words[of_part].lower, "", words[of_part].tag == "NNS")
+    if words[head].lemma in lx.PATTERN_NOUNS:
+        return None
+    owner = _possessor(a, np_start, lo, res)
+    if owner is None or res.word_mention.get(head) is owner:
+        return None
+    noun_start = head  # the part's compound, without a material in front: "black metal legs" -> "legs"
+    while noun_start - 1 >= max(lo, end) and words[noun_start - 1].pos in ("NOUN", "PROPN") \
+            and words[noun_start - 1].lemma not in lx.MATERIALS:
+        noun_start -= 1
+    noun = " ".join(w.lower for w in words[noun_start:head + 1])
+    phrase = "" if phrase_start is None else " ".join(w.lower for w in words[phrase_start:head + 1])
+    return _Part(owner, noun, phrase, words[head].tag in ("NNS", "NNPS"))
+
+
+def _placed_on_owner(a: Analysis, k: int) -> bool:
+    """True if a relation phrase starting at word ``k`` points back at the owner ("on it", "on top",
+    "beside it"): the noun before it is then an object placed there, not a part."""
+    for r in a.relations:
+        if r.start == k:
+            return r.elliptic or (bool(r.objects) and all(o.is_pronoun for o in r.objects))
+    return False
 
 
 # --------------------------------------------------------------------------------------------------
@@ -845,7 +983,8 @@ def analyse(text: str, target: str | None) -> Analysis:
     rel_words = {k for r in relations for k in range(r.start, r.end)}
     mentions = [m for m in mentions if not any(k in rel_words for k in range(m.start, m.end))
                 or m.is_pronoun and any(m is o for r in relations for o in r.objects)]
-    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored, spans)
+    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored, spans,
+                 negation_scopes(words, skip=rel_words | blocked))
     _attach_objects(a)
     return a
 
@@ -871,18 +1010,20 @@ class RulesParser:
             ext = analyse(goal.extrinsic, target) if goal.extrinsic else None
             intr = ext if (ext is not None and goal.intrinsic == goal.extrinsic) else (
                 analyse(goal.intrinsic, target) if goal.intrinsic else None)
-        context: dict[str, list[str]] = {target: []}
-        relations: list[Relation] = []
-        intrinsic = Intrinsic()
+        extrinsic = Extrinsic({target: []}, [])
+        attributes = Attributes(Intrinsic())
         if intr is not None:
-            intrinsic = _intrinsic(intr, target)
+            attributes = _attributes(intr, target, warnings)
         if ext is not None:
-            context, relations = _context_and_relations(ext, target, warnings)
+            extrinsic = _context_and_relations(ext, target, warnings)
+        context = extrinsic.context
         if not context.get(target):
             context[target] = [target]
-        return ParsedGoal(target=target, caption=goal.caption, intrinsic=intrinsic,
-                          questions=template_questions(target, intrinsic), context=context,
-                          relations=relations, backend=NAME, warnings=warnings)
+        return ParsedGoal(target=target, caption=goal.caption, intrinsic=attributes.intrinsic,
+                          questions=template_questions(target, attributes.intrinsic), context=context,
+                          relations=extrinsic.relations, part_attributes=attributes.parts,
+                          negated_attributes=attributes.negated, negated_relations=extrinsic.negated_relations,
+                          negated_context=extrinsic.negated_context, backend=NAME, warnings=warnings)
 
 
 def _is_target(m: Mention, target: str, direct: bool) -> bool:
@@ -923,19 +1064,48 @@ def infer_target(a: Analysis | None) -> str | None:
     return None
 
 
-def _intrinsic(a: Analysis, target: str) -> Intrinsic:
+@dataclass
+class Attributes:
+    """What a text says about the target's look: its own colour/shape, its parts', and what it is not."""
+
+    intrinsic: Intrinsic
+    parts: list[PartAttribute] = field(default_factory=list)
+    negated: list[NegatedAttribute] = field(default_factory=list)
+
+
+def _attributes(a: Analysis, target: str, warnings: list[str]) -> Attributes:
     res = _Resolver(a)
     key = _target_resolver(a, target)
-    color = shape = None
-    for s, e, value in a.colors:
-        owner = _attribute_owner(a, s, e, res)
-        if owner is not None and key(owner) == target and color is None:
-            color = value
-    for s, e, value in a.shapes:
-        owner = _attribute_owner(a, s, e, res)
-        if owner is not None and key(owner) == target and shape is None:
-            shape = value
-    return Intrinsic(color=_fit(color), shape=_fit(shape))
+    own: dict[AttributeType, str | None] = {AttributeType.COLOR: None, AttributeType.SHAPE: None}
+    parts: dict[tuple[str, AttributeType], PartAttribute] = {}
+    negated: dict[tuple[AttributeType, str], NegatedAttribute] = {}
+    for atype, spans in ((AttributeType.COLOR, a.colors), (AttributeType.SHAPE, a.shapes)):
+        for s, e, value in spans:
+            denied = in_scope(a.negations, s)
+            part = _part_of(a, s, e, res)
+            if part is not None and key(part.owner) == target:
+                if denied:
+                    warnings.append(f"left out a denied attribute of a part: not {value} {part.noun}")
+                elif (part.noun, atype) not in parts:
+                    parts[(part.noun, atype)] = part_attribute(target, _fit(part.noun, 128) or part.noun, atype,
+                                                               _fit(value) or value, part.phrase or None, part.plural)
+                continue
+            owner = _attribute_owner(a, s, e, res)
+            if owner is None or key(owner) != target:
+                continue
+            if denied:
+                for v in alternatives(value):
+                    negated.setdefault((atype, v), negated_attribute(target, atype, _fit(v) or v))
+            elif own[atype] is None:
+                own[atype] = value
+    # A value both stated and denied ("white, not white") says nothing: keep neither.
+    for (atype, v) in list(negated):
+        if own[atype] == v:
+            warnings.append(f"dropped {atype.value} '{v}': both stated and denied")
+            own[atype] = None
+            del negated[(atype, v)]
+    intrinsic = Intrinsic(color=_fit(own[AttributeType.COLOR]), shape=_fit(own[AttributeType.SHAPE]))
+    return Attributes(intrinsic, list(parts.values())[:16], list(negated.values())[:16])
 
 
 def _fit(value: str | None, limit: int = 64) -> str | None:
@@ -945,8 +1115,17 @@ def _fit(value: str | None, limit: int = 64) -> str | None:
     return value[:limit].rsplit(" ", 1)[0].rstrip(" ,")
 
 
-def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tuple[dict[str, list[str]],
-                                                                                   list[Relation]]:
+@dataclass
+class Extrinsic:
+    """Context objects and relations of a text: stated ones, and the ones it rules out."""
+
+    context: dict[str, list[str]]
+    relations: list[Relation]
+    negated_relations: list[Relation] = field(default_factory=list)
+    negated_context: dict[str, list[str]] = field(default_factory=dict)
+
+
+def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> Extrinsic:
     res = _Resolver(a)
     key = _target_resolver(a, target)
     context: dict[str, list[str]] = {target: []}
@@ -954,6 +1133,7 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         warnings.append(f"ignored an instruction-like sentence: '{sent[:80]}'")
     used_weak: set[int] = set()
     triples: list[tuple[str, str, str]] = []
+    denied: set[int] = set()  # indices into triples of relations inside a negation's scope
 
     def label(m: Mention, owner: Mention | None = None) -> str | None:
         if m.is_pronoun and owner is not None:
@@ -1000,6 +1180,8 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
                 for m in (subj, obj):
                     if m.kind == "weak":
                         used_weak.add(id(m))
+                if in_scope(a.negations, r.start):
+                    denied.add(len(triples))
                 triples.append((ref, tgt, rtype))
 
     # Frame-relative positions: pairwise relations between objects placed in different image regions.
@@ -1014,6 +1196,10 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
                 placed.append((lab, f.positions))
     triples += _frame_relations(placed, target)
 
+    # Objects named only inside a negation and only by denied relations are not context: nothing
+    # requires them near the target ("a chair, not the one by the window").
+    stated = {lab for k, t in enumerate(triples) if k not in denied for lab in t[:2]}
+    outside = set()
     for m in a.mentions:
         if m.is_pronoun or (m.kind == "weak" and id(m) not in used_weak):
             continue
@@ -1023,20 +1209,44 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         context.setdefault(k, [])
         if m.raw not in context[k]:
             context[k].append(m.raw)
+        if not in_scope(a.negations, m.start):
+            outside.add(k)
         if m.kind == "weak":
             warnings.append(f"kept '{m.raw}' (not in the lexicon) because a relation names it")
+    named_denied = {lab for k in denied for lab in triples[k][:2]}
+    negated_context = {lab: context.pop(lab) for lab in list(context)
+                       if lab != target and lab in named_denied and lab not in stated | outside}
 
     relations: list[Relation] = []
     seen = RelationSet()
-    for ref, tgt, rtype in triples:
-        if ref not in context or tgt not in context:
+    for k, (ref, tgt, rtype) in enumerate(triples):
+        if k in denied or ref not in context or tgt not in context:
             continue
         verdict = seen.add(ref, tgt, rtype)
         if verdict == "contradiction":
             warnings.append(f"dropped contradictory relation ({ref}, {tgt}, {rtype})")
         elif verdict == "added":
             relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
-    return context, relations[:32]
+    negated = _denied_relations([triples[k] for k in sorted(denied)], relations, warnings)
+    return Extrinsic(context, relations[:32], negated, negated_context)
+
+
+def _denied_relations(triples: list[tuple[str, str, str]], stated: list[Relation], warnings: list[str]
+                      ) -> list[Relation]:
+    """Denied relations, restatements folded; one that a stated relation asserts is dropped (the
+    text contradicts itself there, so it constrains nothing)."""
+    asserted = RelationSet()
+    for r in stated:
+        asserted.add(r.ref, r.tgt, r.rtype.value)
+    out: list[Relation] = []
+    seen = RelationSet()
+    for ref, tgt, rtype in triples:
+        if asserted.add(ref, tgt, rtype) == "duplicate":
+            warnings.append(f"dropped denied relation ({ref}, {tgt}, {rtype}): the text also states it")
+            continue
+        if seen.add(ref, tgt, rtype) == "added":
+            out.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
+    return out[:16]
 
 
 def words_lower(a: Analysis, k: int) -> str:
