@@ -86,3 +86,12 @@ def alternatives(value: str) -> list[str]:
     white" stays whole (it names one two-coloured look)."""
     parts = [p.strip(" ,") for p in re.split(r"\b(?:or|nor)\b", value)]
     return [p for p in parts if p] or [value]
+
+
+def split_denied_context(context: dict[str, list[str]], stated: Collection[str], denied: Collection[str],
+                         target: str, keep: Collection[str] = ()) -> dict[str, list[str]]:
+    """Move out of ``context`` (in place) and return the labels that only denied relations name: no
+    stated relation names them and they are not in ``keep`` (labels also mentioned outside a
+    negation). Nothing requires such an object near the target; it is only detected."""
+    return {lab: context.pop(lab) for lab in list(context)
+            if lab != target and lab in denied and lab not in stated and lab not in keep}

@@ -9,7 +9,13 @@ carry their value in the question (``AttributeQuestion.value``), because it is n
 
 from __future__ import annotations
 
-from services.common.messages import AttributeQuestion, AttributeType, Intrinsic, NegatedAttribute, PartAttribute
+from services.common.messages import (
+    AttributeQuestion,
+    AttributeType,
+    Intrinsic,
+    NegatedAttribute,
+    PartAttribute,
+)
 
 _COLOR_TEMPLATES = (
     "Is the outlined {t} {v}?",

@@ -31,3 +31,20 @@ class RelationSet:
         self._facts.add((tgt, ref, inv))
         self.items.append(fact)
         return "added"
+
+
+def fold_denied(denied: list[tuple[str, str, str]], stated: list[tuple[str, str, str]]
+                ) -> tuple[list[tuple[str, str, str]], list[tuple[str, str, str]]]:
+    """Denied relations with restatements folded, split into (kept, dropped): a denied relation that
+    a stated one also asserts is dropped, since the text contradicts itself there."""
+    asserted = RelationSet()
+    for fact in stated:
+        asserted.add(*fact)
+    kept, dropped = [], []
+    seen = RelationSet()
+    for fact in denied:
+        if asserted.add(*fact) == "duplicate":
+            dropped.append(fact)
+        elif seen.add(*fact) == "added":
+            kept.append(fact)
+    return kept, dropped

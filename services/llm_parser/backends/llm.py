@@ -27,17 +27,25 @@ from services.common.messages import (
     AttributeQuestion,
     AttributeType,
     Intrinsic,
+    NegatedAttribute,
     ParsedGoal,
+    PartAttribute,
     Relation,
     RelationType,
 )
 from services.llm_parser import lexicon as lx
 from services.llm_parser import prompts as P
-from services.llm_parser.backends.rules import RulesParser, analyse
+from services.llm_parser.backends.rules import Attributes, Extrinsic, RulesParser, analyse
 from services.llm_parser.goal_text import GoalText
-from services.llm_parser.nlp import noun_chunks
-from services.llm_parser.questions import question_is_valid, template_questions
-from services.llm_parser.relation_set import RelationSet
+from services.llm_parser.negation import alternatives, split_denied_context
+from services.llm_parser.nlp import noun_chunks, words_of
+from services.llm_parser.questions import (
+    negated_attribute,
+    part_attribute,
+    question_is_valid,
+    template_questions,
+)
+from services.llm_parser.relation_set import RelationSet, fold_denied
 from services.llm_parser.settings import Settings
 
 NAME = "llm"
@@ -211,37 +219,40 @@ class LLMParser:
         warnings = list(base.warnings)
         s = _Session(self.client, time.monotonic() + 4 * self.settings.llm_timeout_s, warnings)
 
-        intrinsic = base.intrinsic
+        attrs = Attributes(base.intrinsic, base.part_attributes, base.negated_attributes)
         questions = base.questions
         if goal.intrinsic:
             got = s.run("attributes", P.ATTRIBUTES_SYSTEM,
                         P.fill(P.ATTRIBUTES_USER, TARGET=target, TEXT=goal.intrinsic), P.attributes_schema(),
                         lambda j: self._check_attributes(j, goal.intrinsic, target, warnings))
             if got is not None:
-                intrinsic = got
+                attrs = got
+            intrinsic = attrs.intrinsic
             questions = template_questions(target, intrinsic)
             if intrinsic.color or intrinsic.shape:
-                attrs = P.as_json({k: v for k, v in intrinsic.model_dump().items() if v})
+                stated = P.as_json({k: v for k, v in intrinsic.model_dump().items() if v})
                 got_q = s.run("questions", P.QUESTIONS_SYSTEM,
-                              P.fill(P.QUESTIONS_USER, TARGET=target, ATTRIBUTES=attrs), P.questions_schema(),
+                              P.fill(P.QUESTIONS_USER, TARGET=target, ATTRIBUTES=stated), P.questions_schema(),
                               lambda j: self._check_questions(j, target, intrinsic, warnings))
                 if got_q is not None:
                     questions = got_q
 
-        context, relations = base.context, base.relations
+        ext = Extrinsic(base.context, base.relations, base.negated_relations, base.negated_context)
         if goal.extrinsic:
             got_ctx = self._context_and_relations(s, goal, target, warnings)
             if got_ctx is not None:
-                context, relations = got_ctx
+                ext = got_ctx
         if s.dead is not None:
             warnings.append(f"llm endpoint unavailable ({s.dead}); fell back to rules")
         backend = NAME if s.ok_steps else "rules"
-        out = ParsedGoal(target=target, caption=goal.caption, intrinsic=intrinsic, questions=questions[:32],
-                         context=context, relations=relations, backend=backend, warnings=warnings)
+        out = ParsedGoal(target=target, caption=goal.caption, intrinsic=attrs.intrinsic, questions=questions[:32],
+                         context=ext.context, relations=ext.relations, part_attributes=attrs.parts,
+                         negated_attributes=attrs.negated, negated_relations=ext.negated_relations,
+                         negated_context=ext.negated_context, backend=backend, warnings=warnings)
         return out, s.dead is None
 
     def _context_and_relations(self, s: _Session, goal: GoalText, target: str,
-                               warnings: list[str]) -> tuple[dict[str, list[str]], list[Relation]] | None:
+                               warnings: list[str]) -> Extrinsic | None:
         # Candidates: spaCy noun chunks of the context text, minus sentences that address the parser.
         text = goal.extrinsic
         for a, b in reversed(analyse(goal.extrinsic, target).ignored_spans):
@@ -249,7 +260,7 @@ class LLMParser:
         text = " ".join(text.split())
         phrases = [p for p in noun_chunks(text) if p not in P.RTYPES][:40]
         if not phrases:
-            return {target: [target]}, []
+            return Extrinsic({target: [target]}, [])
         selected = s.run("filter", P.FILTER_SYSTEM, P.fill(P.FILTER_USER, PHRASES=P.as_json(phrases), TEXT=text),
                          P.filter_schema(phrases), lambda j: self._check_filter(j, phrases, warnings))
         if selected is None:
@@ -272,7 +283,10 @@ class LLMParser:
                      lambda j: self._check_relations(j, context, raw_to_label, target, warnings))
         if rels is None:
             return None
-        return context, rels
+        stated, denied = rels
+        negated_context = split_denied_context(context, {e for r in stated for e in (r.ref, r.tgt)},
+                                               {e for r in denied for e in (r.ref, r.tgt)}, target)
+        return Extrinsic(context, stated, denied, negated_context)
 
     # --- validators: raise ReplyError for an unusable reply; drop bad items with a warning ---------
 
@@ -282,27 +296,72 @@ class LLMParser:
             raise ReplyError(f"expected an object with '{key}' ({kind.__name__})")
         return j[key]
 
-    def _check_attributes(self, j: Any, text: str, target: str, warnings: list[str]) -> Intrinsic:
-        if not isinstance(j, dict) or not set(j) <= {"color", "shape"}:
-            raise ReplyError("expected an object with keys color, shape")
-        out: dict[str, str | None] = {"color": None, "shape": None}
+    def _check_attributes(self, j: Any, text: str, target: str, warnings: list[str]) -> Attributes:
+        if not isinstance(j, dict) or not set(j) <= {"color", "shape", "parts", "negated"}:
+            raise ReplyError("expected an object with keys color, shape, parts, negated")
         words_in_text = set(_norm(text).split())
-        for k in ("color", "shape"):
+        own: dict[str, str | None] = {"color": None, "shape": None}
+        for k in own:
             v = j.get(k)
-            if v is None or (isinstance(v, str) and v.strip().lower() in ("", "null", "none", "n/a")):
-                continue
-            if not isinstance(v, str):
+            if v is not None and not isinstance(v, str):
                 raise ReplyError(f"{k} must be a string or null")
-            v = " ".join(v.lower().split())[:64]
-            toks = [t for t in re.split(r"[\s,]+", v) if t]
-            ok_kind = any(lx.is_color_word(t) for t in toks) if k == "color" else \
-                any(lx.is_shape_word(t) for t in toks)
-            in_text = all(_norm(t) in words_in_text or t in ("and", "with", "or") for t in toks)
-            if ok_kind and in_text and target not in v:
-                out[k] = v
-            else:
-                warnings.append(f"llm attributes: dropped {k} '{v}' (not a {k} stated in the text)")
-        return Intrinsic(**out)
+            own[k] = self._stated(v, k, words_in_text, target, warnings, "attributes")
+        parts: list[PartAttribute] = []
+        for it in self._items(j, "parts"):
+            atype, v, part = self._attribute_item(it, ("part", "atype", "value"), words_in_text, target, warnings)
+            if v is None:
+                continue
+            words = words_of(part)
+            if not part or part == target or not all(_norm(w.lower) in words_in_text for w in words):
+                warnings.append(f"llm attributes: dropped part '{part[:40]}' (not a part named in the text)")
+                continue
+            if all((p.part, p.atype.value) != (part, atype) for p in parts):
+                parts.append(part_attribute(target, part, AttributeType(atype), v,
+                                            plural=words[-1].tag in ("NNS", "NNPS")))
+        negated: list[NegatedAttribute] = []
+        for it in self._items(j, "negated"):
+            atype, v, _ = self._attribute_item(it, ("atype", "value"), words_in_text, target, warnings)
+            for alt in alternatives(v) if v is not None else []:
+                if own[atype] == alt:
+                    warnings.append(f"llm attributes: dropped {atype} '{alt}': both stated and denied")
+                    own[atype] = None
+                elif all((n.atype.value, n.value) != (atype, alt) for n in negated):
+                    negated.append(negated_attribute(target, AttributeType(atype), alt))
+        return Attributes(Intrinsic(**own), parts[:16], negated[:16])
+
+    @staticmethod
+    def _items(j: dict, key: str) -> list:
+        """An optional list field of a reply (older prompts and small models leave it out)."""
+        items = j.get(key, [])
+        if not isinstance(items, list):
+            raise ReplyError(f"'{key}' must be a list")
+        return items
+
+    def _attribute_item(self, it: Any, keys: tuple[str, ...], words_in_text: set[str], target: str,
+                        warnings: list[str]) -> tuple[str, str | None, str]:
+        """(atype, value or None when unusable, part) of one ``parts`` / ``negated`` item."""
+        if not isinstance(it, dict) or set(it) != set(keys) or it.get("atype") not in P.ATYPES \
+                or not all(isinstance(it[k], str) for k in keys):
+            warnings.append(f"llm attributes: dropped a malformed item ({str(it)[:40]})")
+            return "color", None, ""
+        part = " ".join(it.get("part", "").lower().split())[:64]
+        return it["atype"], self._stated(it["value"], it["atype"], words_in_text, target, warnings,
+                                         "attributes"), part
+
+    @staticmethod
+    def _stated(v: str | None, k: str, words_in_text: set[str], target: str, warnings: list[str],
+                step: str) -> str | None:
+        """``v`` if it is a ``k`` (colour / shape) the text states in its own words, else None."""
+        if v is None or v.strip().lower() in ("", "null", "none", "n/a"):
+            return None
+        v = " ".join(v.lower().split())[:64]
+        toks = [t for t in re.split(r"[\s,]+", v) if t]
+        ok_kind = any(lx.is_color_word(t) for t in toks) if k == "color" else any(lx.is_shape_word(t) for t in toks)
+        in_text = all(_norm(t) in words_in_text or t in ("and", "with", "or") for t in toks)
+        if ok_kind and in_text and target not in v:
+            return v
+        warnings.append(f"llm {step}: dropped {k} '{v}' (not a {k} stated in the text)")
+        return None
 
     def _check_questions(self, j: Any, target: str, intrinsic: Intrinsic,
                          warnings: list[str]) -> list[AttributeQuestion]:
@@ -403,36 +462,48 @@ class LLMParser:
         return tidy or members[0].lower()
 
     def _check_relations(self, j: Any, context: dict[str, list[str]], raw_to_label: dict[str, str], target: str,
-                         warnings: list[str]) -> list[Relation]:
+                         warnings: list[str]) -> tuple[list[Relation], list[Relation]]:
+        """(stated, denied) relations of a reply; ``negated`` is optional (older prompts lack it)."""
         items = self._obj(j, "relations", list)
-        out: list[Relation] = []
-        seen = RelationSet()
+        denied_items = self._items(j, "negated")
 
         def resolve(name: Any) -> str | None:
             if not isinstance(name, str):
                 return None
             n = name.strip().lower()
-            if n in ("it", "its", "the target"):
+            if n in ("it", "its", "the target", "the one"):
                 return target
             if n in context:
                 return n
             return raw_to_label.get(n)
 
+        stated = self._relation_items(items, resolve, "relations", warnings)
+        denied = self._relation_items(denied_items, resolve, "negated relations", warnings)
+        kept, dropped = fold_denied([(r.ref, r.tgt, r.rtype.value) for r in denied],
+                                    [(r.ref, r.tgt, r.rtype.value) for r in stated])
+        warnings += [f"llm negated relations: dropped ({ref}, {tgt}, {rtype}): also stated" for ref, tgt, rtype in dropped]
+        return stated[:32], [Relation(ref=a, tgt=b, rtype=RelationType(c)) for a, b, c in kept][:16]
+
+    @staticmethod
+    def _relation_items(items: list, resolve: Callable[[Any], str | None], what: str,
+                        warnings: list[str]) -> list[Relation]:
+        out: list[Relation] = []
+        seen = RelationSet()
         for it in items:
             if not isinstance(it, dict):
-                warnings.append("llm relations: dropped a non-object item")
+                warnings.append(f"llm {what}: dropped a non-object item")
                 continue
             ref, tgt, rtype = resolve(it.get("ref")), resolve(it.get("tgt")), it.get("rtype")
             if rtype not in P.RTYPES:
-                warnings.append(f"llm relations: dropped unknown rtype '{str(rtype)[:20]}'")
+                warnings.append(f"llm {what}: dropped unknown rtype '{str(rtype)[:20]}'")
                 continue
             if ref is None or tgt is None:
-                warnings.append(f"llm relations: dropped ({str(it.get('ref'))[:30]}, {str(it.get('tgt'))[:30]}) "
+                warnings.append(f"llm {what}: dropped ({str(it.get('ref'))[:30]}, {str(it.get('tgt'))[:30]}) "
                                 "naming an object not in the allowed list")
                 continue
             verdict = seen.add(ref, tgt, rtype)
             if verdict == "contradiction":
-                warnings.append(f"llm relations: dropped contradictory ({ref}, {tgt}, {rtype})")
+                warnings.append(f"llm {what}: dropped contradictory ({ref}, {tgt}, {rtype})")
             elif verdict == "added":
                 out.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
-        return out[:32]
+        return out

@@ -20,14 +20,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from services.common.messages import (AttributeType, Intrinsic, NegatedAttribute, ParsedGoal, PartAttribute,
-                                      Relation, RelationType)
+from services.common.messages import (
+    AttributeType,
+    Intrinsic,
+    NegatedAttribute,
+    ParsedGoal,
+    PartAttribute,
+    Relation,
+    RelationType,
+)
 from services.llm_parser import lexicon as lx
 from services.llm_parser.goal_text import GoalText
-from services.llm_parser.negation import Scope, alternatives, in_scope, negation_scopes
+from services.llm_parser.negation import Scope, alternatives, in_scope, negation_scopes, split_denied_context
 from services.llm_parser.nlp import Word, words_of
 from services.llm_parser.questions import negated_attribute, part_attribute, template_questions
-from services.llm_parser.relation_set import RelationSet
+from services.llm_parser.relation_set import RelationSet, fold_denied
 
 NAME = "rules"
 
@@ -1213,9 +1220,8 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> Ext
             outside.add(k)
         if m.kind == "weak":
             warnings.append(f"kept '{m.raw}' (not in the lexicon) because a relation names it")
-    named_denied = {lab for k in denied for lab in triples[k][:2]}
-    negated_context = {lab: context.pop(lab) for lab in list(context)
-                       if lab != target and lab in named_denied and lab not in stated | outside}
+    negated_context = split_denied_context(context, stated, {lab for k in denied for lab in triples[k][:2]},
+                                           target, keep=outside)
 
     relations: list[Relation] = []
     seen = RelationSet()
@@ -1227,26 +1233,13 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> Ext
             warnings.append(f"dropped contradictory relation ({ref}, {tgt}, {rtype})")
         elif verdict == "added":
             relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
-    negated = _denied_relations([triples[k] for k in sorted(denied)], relations, warnings)
-    return Extrinsic(context, relations[:32], negated, negated_context)
-
-
-def _denied_relations(triples: list[tuple[str, str, str]], stated: list[Relation], warnings: list[str]
-                      ) -> list[Relation]:
-    """Denied relations, restatements folded; one that a stated relation asserts is dropped (the
-    text contradicts itself there, so it constrains nothing)."""
-    asserted = RelationSet()
-    for r in stated:
-        asserted.add(r.ref, r.tgt, r.rtype.value)
-    out: list[Relation] = []
-    seen = RelationSet()
-    for ref, tgt, rtype in triples:
-        if asserted.add(ref, tgt, rtype) == "duplicate":
-            warnings.append(f"dropped denied relation ({ref}, {tgt}, {rtype}): the text also states it")
-            continue
-        if seen.add(ref, tgt, rtype) == "added":
-            out.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
-    return out[:16]
+    known = context.keys() | negated_context.keys()
+    kept, dropped = fold_denied([t for k, t in enumerate(triples) if k in denied and t[0] in known and t[1] in known],
+                                [(r.ref, r.tgt, r.rtype.value) for r in relations])
+    warnings += [f"dropped denied relation ({ref}, {tgt}, {rtype}): the text also states it"
+                 for ref, tgt, rtype in dropped]
+    negated = [Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)) for ref, tgt, rtype in kept]
+    return Extrinsic(context, relations[:32], negated[:16], negated_context)
 
 
 def words_lower(a: Analysis, k: int) -> str:
