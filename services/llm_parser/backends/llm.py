@@ -299,7 +299,7 @@ class LLMParser:
     def _check_attributes(self, j: Any, text: str, target: str, warnings: list[str]) -> Attributes:
         if not isinstance(j, dict) or not set(j) <= {"color", "shape", "parts", "negated"}:
             raise ReplyError("expected an object with keys color, shape, parts, negated")
-        words_in_text = set(_norm(text).split())
+        words_in_text = set(re.findall(r"[\w']+", _norm(text)))  # punctuation is not part of a word
         own: dict[str, str | None] = {"color": None, "shape": None}
         for k in own:
             v = j.get(k)

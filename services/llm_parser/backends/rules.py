@@ -767,7 +767,7 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
     # Attributive: the noun the attribute precedes within its noun phrase.
     k = end
     while k < n:
-        if k in res.start_at:
+        if k in res.start_at and not (res.start_at[k].kind == "weak" and _in_bare_phrase(words, start, words[k])):
             return res.start_at[k]
         w = words[k]
         if (w.pos == "ADJ" or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower) or lx.is_color_word(w.lower)
@@ -792,6 +792,8 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
         if w.pos in ("NOUN", "PROPN") and k + 1 in res.start_at:  # noun modifier: "black flat-screen tv"
             k += 1
             continue
+        if w.pos in ("NOUN", "PROPN") and _in_bare_phrase(words, start, w):
+            break  # "upholstered in mustard corduroy": what the owner is covered in; predicative, below
         if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
             return None  # it colours some other, unlisted thing ("a red cushion", "a white shade")
         break
@@ -811,11 +813,22 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
             k -= 1  # a row of predicates: "is wooden, light brown"
             continue
         if w.lower in _PREDICATIVE_SKIP or w.pos in ("ADV", "AUX") or (w.pos == "ADJ" and w.lower != "its") \
-                or w.tag == "VBN" or w.lemma in lx.MATERIALS:
+                or _describes(w):
             k -= 1  # "made of pale grey stone", "glazed in turquoise", "is metal, painted olive green"
             continue
         return None
     return None
+
+
+def _in_bare_phrase(words: list[Word], start: int, head: Word) -> bool:
+    """A colour inside a noun phrase with no determiner after "in" ("upholstered in mustard
+    corduroy"), or after "of" with a singular head ("curtains of sheer white linen"), says what the
+    owner is made or covered of: it is the owner's colour. With a determiner the phrase names an
+    object ("a plant in a blue pot")."""
+    k = start - 1
+    while k >= 0 and (words[k].pos == "ADJ" or words[k].tag == "VBN"):
+        k -= 1
+    return k >= 0 and (words[k].lower == "in" or (words[k].lower == "of" and head.tag == "NN"))
 
 
 @dataclass
@@ -853,7 +866,8 @@ def _head_after(words: list[Word], end: int) -> int | None:
         return None
     while k + 1 < n and words[k + 1].pos in ("NOUN", "PROPN"):
         k += 1
-    return k
+    # "is white steel", "of grey oak": a material is what the thing is made of, not a part of it.
+    return None if words[k].lemma in lx.MATERIALS else k
 
 
 def _subject_before(a: Analysis, start: int, lo: int) -> int | None:
@@ -914,7 +928,7 @@ def _part_of(a: Analysis, start: int, end: int, res: _Resolver) -> _Part | None:
         phrase_start = None
         of_part = np_start - 2
         if of_part >= lo and words[np_start - 1].lower == "of" and head in res.word_mention \
-                and words[of_part].pos in ("NOUN", "PROPN") and of_part not in res.word_mention:
+                and words[of_part].pos in ("NOUN", "PROPN") and _unknown_noun(res, of_part):
             # "the legs of the table are black": the part is the noun before "of", the owner after it
             return _Part(res.word_mention[head], words[of_part].lower, "", words[of_part].tag == "NNS")
     if words[head].lemma in lx.PATTERN_NOUNS:
@@ -929,6 +943,12 @@ def _part_of(a: Analysis, start: int, end: int, res: _Resolver) -> _Part | None:
     noun = " ".join(w.lower for w in words[noun_start:head + 1])
     phrase = "" if phrase_start is None else " ".join(w.lower for w in words[phrase_start:head + 1])
     return _Part(owner, noun, phrase, words[head].tag in ("NNS", "NNPS"))
+
+
+def _unknown_noun(res: _Resolver, k: int) -> bool:
+    """Word ``k`` is not part of a known object's mention (it may be a part: "legs", "frame")."""
+    m = res.word_mention.get(k)
+    return m is None or m.kind == "weak"
 
 
 def _placed_on_owner(a: Analysis, k: int) -> bool:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from services.llm_parser.backends.rules import RulesParser
-from services.llm_parser.evaluation import load_rows, score
+from services.llm_parser.evaluation import load_rows, score, score_by_form
 from services.llm_parser.goal_text import GoalText
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "parser"
@@ -28,10 +28,29 @@ def test_dev_set_is_large_and_varied() -> None:
     assert len({r["id"] for r in rows}) == len(rows)
 
 
+FORMS = {"verbless-pp", "part-attribute", "material-colour", "plural-count", "compound-head", "negated-relation",
+         "negated-attribute"}
+
+
+def test_forms_set_covers_every_form() -> None:
+    rows = load_rows(DATA / "forms.jsonl")
+    assert len(rows) >= 60 and len({r["id"] for r in rows}) == len(rows)
+    by_form = {f: [r for r in rows if r["form"] == f] for f in FORMS}
+    assert {r["form"] for r in rows} == FORMS and all(len(v) >= 8 for v in by_form.values())
+    assert all(r["parts"] for r in by_form["part-attribute"])
+    assert all(r["negated_relations"] for r in by_form["negated-relation"])
+    assert all(r["negated_attributes"] for r in by_form["negated-attribute"])
+
+
 @pytest.mark.parametrize("name, floors", [
     # Floors reached (dev: 1.0 / 1.0 / 1.0; hold-out: 0.98 / 1.0 / 1.0), with a little slack.
     ("captions.jsonl", {"relation_f1": 0.97, "context_f1": 0.97, "color_accuracy": 0.97}),
     ("holdout.jsonl", {"relation_f1": 0.93, "context_f1": 0.95, "color_accuracy": 0.95}),
+    # Issue 17's acceptance on the forms set (reached: 1.0 everywhere), its hold-out with some slack.
+    ("forms.jsonl", {"relation_f1": 0.95, "color_accuracy": 0.95, "context_f1": 0.95, "part_f1": 0.9,
+                     "negation_f1": 0.9}),
+    ("forms_holdout.jsonl", {"relation_f1": 0.9, "color_accuracy": 0.9, "context_f1": 0.9, "part_f1": 0.8,
+                             "negation_f1": 0.8}),
 ])
 def test_scores_reach_floor(name: str, floors: dict[str, float]) -> None:
     rows = load_rows(DATA / name)
@@ -39,6 +58,7 @@ def test_scores_reach_floor(name: str, floors: dict[str, float]) -> None:
     summary = s.summary()
     for key, floor in floors.items():
         assert summary[key] >= floor, (key, summary, s.errors[:10])
+    assert summary["rows_without_relation"] == 0, [e for e in s.errors if e.get("no_relation")]
 
 
 def test_scorer_counts_errors() -> None:
@@ -48,6 +68,21 @@ def test_scorer_counts_errors() -> None:
     assert (s.rel_tp, s.rel_fp, s.rel_fn) == (1, 0, 1)
     assert (s.ctx_tp, s.ctx_fp, s.ctx_fn) == (1, 0, 1)
     assert s.color_accuracy == 0.0 and s.shape_accuracy == 1.0
+    assert s.summary()["part_f1"] is None and s.summary()["negation_f1"] is None  # the row is not labelled
+
+
+def test_scorer_counts_parts_negations_and_rows_without_relation() -> None:
+    row = {"target": "sofa", "form": "x", "text": "a sofa with green cushions, not the one by the window",
+           "color": None, "shape": None, "context": [], "relations": [["lamp", "sofa", "near"]],
+           "parts": [["cushions", "color", "green"], ["legs", "color", "black"]],
+           "negated_relations": [["window", "sofa", "near"]], "negated_attributes": [["color", "red"]]}
+    s = score([(row, P.parse(_goal(row)))])
+    assert (s.parts.tp, s.parts.fp, s.parts.fn) == (1, 0, 1)
+    assert (s.negations.tp, s.negations.fp, s.negations.fn) == (1, 0, 1)
+    assert s.no_relation_rows == 0  # it found the denied relation
+    assert score_by_form([(row, P.parse(_goal(row)))])["x"].rows == 1
+    row = {**row, "text": "a sofa"}
+    assert score([(row, P.parse(_goal(row)))]).no_relation_rows == 1
 
 
 @pytest.mark.timeout(120)

@@ -201,3 +201,77 @@ def test_odd_but_parseable_replies_never_raise() -> None:
     g = make(FakeModel(odd)).parse(goal())
     assert g.target == "dresser"
     assert all(r.ref in g.context and r.tgt in g.context for r in g.relations)
+
+
+# --- the forms of issue 17: part attributes, denied attributes and relations ---------------------------
+
+FORMS_CAPTION = "A sofa with green cushions, not the white one, and not the one by the window."
+
+
+def _forms_model(**replies: object) -> FakeModel:
+    base = {"attributes": {"color": None, "shape": None,
+                           "parts": [{"part": "cushions", "atype": "color", "value": "green"}],
+                           "negated": [{"atype": "color", "value": "white"}]},
+            "grouping": {"groups": [{"label": "sofa", "terms": ["sofa"]}, {"label": "cushion", "terms": ["green cushions"]},
+                                    {"label": "window", "terms": ["window"]}]},
+            "relations": {"relations": [], "negated": [{"ref": "window", "tgt": "the one", "rtype": "near"}]}}
+    return FakeModel({**base, **replies})
+
+
+def test_prompts_and_schemas_cover_the_new_forms() -> None:
+    for words in ("parts", "negated", "green cushions", "neither red nor blue", "light brown"):
+        assert words in P.ATTRIBUTES_USER, words
+    for words in ("negated", "not the one by the window", "beneath two framed posters"):
+        assert words in P.RELATIONS_USER, words
+    assert "four framed photos" in P.FILTER_USER and "glass display shelf" in P.FILTER_USER
+    a = P.attributes_schema()
+    assert set(a["required"]) == {"color", "shape", "parts", "negated"}  # strict mode lists every key
+    assert a["properties"]["parts"]["items"]["required"] == ["part", "atype", "value"]
+    r = P.relations_schema(["sofa", "window"])
+    assert r["properties"]["negated"]["items"]["properties"]["ref"]["enum"] == ["sofa", "window"]
+
+
+def test_part_and_denied_attributes_and_relations_are_parsed() -> None:
+    g = make(_forms_model()).parse(goal(FORMS_CAPTION, "sofa"))
+    assert g.backend == "llm" and g.intrinsic.color is None
+    assert [(p.part, p.atype.value, p.value) for p in g.part_attributes] == [("cushions", "color", "green")]
+    assert g.part_attributes[0].questions[0].q == "Does the sofa have green cushions?"
+    assert [(n.atype.value, n.value) for n in g.negated_attributes] == [("color", "white")]
+    assert all(q.value == "white" and "sofa" in q.q for q in g.negated_attributes[0].questions)
+    assert [(r.ref, r.tgt, r.rtype.value) for r in g.negated_relations] == [("window", "sofa", "near")]
+    assert g.negated_context == {"window": ["window"]} and "window" not in g.context
+    assert "window" in g.prompts
+
+
+def test_unusable_new_items_are_dropped_and_replies_without_them_accepted() -> None:
+    bad = {"color": "white", "shape": None,
+           "parts": [{"part": "cushions", "atype": "color", "value": "purple"},  # not in the text
+                     {"part": "wheels", "atype": "color", "value": "green"},  # no such part in the text
+                     {"part": "cushions", "atype": "size", "value": "green"}, "cushions"],
+           "negated": [{"atype": "color", "value": "white"}, {"atype": "color"}]}
+    g = make(_forms_model(attributes=bad)).parse(goal(FORMS_CAPTION, "sofa"))
+    assert g.part_attributes == [] and g.negated_attributes == []
+    assert g.intrinsic.color is None  # stated and denied at once: neither is kept
+    text = " ".join(g.warnings)
+    assert "purple" in text and "wheels" in text and "malformed" in text and "both stated and denied" in text
+    old_style = make(_forms_model(attributes={"color": None, "shape": None},
+                                  relations={"relations": []})).parse(goal(FORMS_CAPTION, "sofa"))
+    assert old_style.backend == "llm" and old_style.part_attributes == [] and old_style.negated_relations == []
+    with pytest.raises(ValueError):  # a reply whose list fields are not lists is a malformed reply
+        make(_forms_model())._check_attributes({"color": None, "parts": "cushions"}, FORMS_CAPTION, "sofa", [])
+
+
+def test_denied_relation_that_is_also_stated_is_dropped() -> None:
+    rel = {"relations": [{"ref": "window", "tgt": "sofa", "rtype": "near"}],
+           "negated": [{"ref": "window", "tgt": "sofa", "rtype": "near"}, {"ref": "airplane", "tgt": "sofa",
+                                                                           "rtype": "near"}]}
+    g = make(_forms_model(relations=rel)).parse(goal(FORMS_CAPTION, "sofa"))
+    assert g.negated_relations == [] and g.negated_context == {} and "window" in g.context
+    assert any("also stated" in w for w in g.warnings) and any("airplane" in w for w in g.warnings)
+
+
+def test_relations_step_falling_back_keeps_the_rules_negations() -> None:
+    g = make(_forms_model(relations=["nope", "still nope"])).parse(goal(FORMS_CAPTION, "sofa"))
+    assert any("used rules" in w for w in g.warnings)
+    assert [(r.ref, r.tgt, r.rtype.value) for r in g.negated_relations] == [("window", "sofa", "near")]
+    assert "window" in g.negated_context
