@@ -68,7 +68,7 @@ def test_part_questions_ask_about_the_part_of_the_target() -> None:
     g = parse("A floor lamp with a white fabric shade.", "lamp")
     (p,) = g.part_attributes
     assert p.part == "shade" and p.value == "white"
-    assert [q.q for q in p.questions][0] == "Does the lamp have a white fabric shade?"
+    assert p.questions[0].q == "Does the lamp have a white fabric shade?"
     assert all(q.value == "white" and "lamp" in q.q and "shade" in q.q and q.q.endswith("?") for q in p.questions)
     (p,) = parse("A sofa with green cushions.", "sofa").part_attributes
     assert p.questions[1].q == "Are the cushions of the outlined sofa green?"
