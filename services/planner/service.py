@@ -397,7 +397,7 @@ class Planner:
 
         def ask(inst: InstanceSummary, view: View, q: AttributeQuestion) -> Verdict | None:
             req = VQARequest(robot=rec.robot, episode_id=episode_id, step=view.step, kind=VQAKind.ATTRIBUTE,
-                             category=inst.category, question=q.q, atype=q.atype, value=values.get(q.atype.value),
+                             category=inst.category, question=q.q, atype=q.atype, value=q.value or values.get(q.atype.value),
                              bbox_xyxy_px=list(view.bbox_xyxy_px) if view.bbox_xyxy_px else None)
             self.counts["vqa"] += 1
             try:

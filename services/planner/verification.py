@@ -29,6 +29,7 @@ from services.common.geometry import GridSpec
 from services.common.messages import (AttributeQuestion, InstanceSummary, ParsedGoal, PlannerOptions, Rejection,
                                       Verdict)
 from services.planner.intrinsic import IntrinsicCheck, IntrinsicState, View
+from services.planner.negation import DeniedAttributes, denied_relation
 from services.planner.relations import Tolerances, Triple, check_triples, room_mask_test
 
 # ask(instance, view, question) -> verdict, or None when the VQA service could not answer.
@@ -222,7 +223,7 @@ def _pool(near: dict, by_cat: dict, cat: str, cfg: VerifyConfig) -> list[Instanc
 
 def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary]) -> tuple:
     """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose."""
-    ctx = set(goal.context) - {goal.target}
+    ctx = (set(goal.context) | set(goal.negated_context)) - {goal.target}
     return (tuple(round(v, 1) for v in target.center_m),
             tuple(sorted((i.id, i.category, tuple(round(v, 1) for v in i.center_m))
                          for i in instances if i.category in ctx)))
@@ -264,6 +265,7 @@ class Verifier:
         self.cfg = cfg
         self.records: dict[int, Candidate] = {}
         self.accepted_id: int | None = None
+        self.denied = DeniedAttributes(goal)
 
     @property
     def baseline(self) -> bool:
@@ -334,11 +336,22 @@ class Verifier:
                     if out.focus is None:
                         out.focus = inst
                     continue
+            if self.options.verify_intrinsic and self.goal.negated_attributes:
+                den = self.denied.check(inst, best_view(inst), ask if budget > 0 else None)
+                out.vqa_calls += den.calls
+                out.vqa_failures += den.failures
+                budget -= den.calls
+                if den.reason is not None:
+                    self.reject(rec, inst, f"intrinsic: {den.reason}", step, None)
+                if den.reason is not None or not den.done:
+                    continue
             if self.options.verify_extrinsic:
                 ev = evidence_of(inst, self.goal, instances)
                 res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
-                if not res.accepted:
-                    self.reject(rec, inst, f"extrinsic: {res.reason}", step, ev)
+                why = denied_relation(inst, self.goal, instances, lambda i: instance_room(i, rooms), res.viewpoint_xy,
+                                      self.cfg.tolerances) if res.accepted else None
+                if not res.accepted or why is not None:
+                    self.reject(rec, inst, f"extrinsic: {why or res.reason}", step, ev)
                     continue
                 return self._accept(rec, inst, out, f"extrinsic: {res.reason}")
             return self._accept(rec, inst, out, "passed the enabled checks")
