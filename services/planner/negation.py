@@ -23,8 +23,8 @@ evidence). Each candidate's questions are asked once, on its best view.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -35,11 +35,12 @@ from services.planner.relations import RELATION_TYPES, Tolerances, predicate_tab
 # ask(instance, view, question) -> verdict, or None when the VQA service could not answer.
 Ask = Callable[[InstanceSummary, View, AttributeQuestion], Verdict | None]
 _VIEW_FREE = frozenset({"near", "above", "below"})
+_TOLERANCES = Tolerances()
 
 
 def denied_relation(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
                     room_of: Callable[[InstanceSummary], int], viewpoint_xy: tuple[float, float] | None,
-                    tol: Tolerances = Tolerances()) -> str | None:
+                    tol: Tolerances = _TOLERANCES) -> str | None:
     """Why ``target`` is ruled out by a denied relation of ``goal`` (None: none holds).
 
     ``room_of`` gives an instance's room id (-1: unknown); ``viewpoint_xy`` (m) is where the stated

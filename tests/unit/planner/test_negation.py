@@ -5,8 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from services.common.geometry import GridSpec
-from services.common.messages import (AttributeQuestion, AttributeType, InstanceSummary, NegatedAttribute,
-                                      ParsedGoal, PlannerOptions, Relation, RelationType, Verdict)
+from services.common.messages import (
+    AttributeQuestion,
+    AttributeType,
+    InstanceSummary,
+    NegatedAttribute,
+    ParsedGoal,
+    PlannerOptions,
+    Relation,
+    RelationType,
+    Verdict,
+)
 from services.planner.intrinsic import View
 from services.planner.negation import DeniedAttributes, denied_relation
 from services.planner.relations import Tolerances
@@ -34,8 +43,8 @@ def rel(ref: str, tgt: str, rtype: str) -> Relation:
 
 def chair_goal(**kw) -> ParsedGoal:
     """"A chair, not the one by the window" (plus whatever ``kw`` adds)."""
-    base = dict(target="chair", caption="a chair, not the one by the window", context={"chair": ["chair"]},
-                negated_relations=[rel("window", "chair", "near")], negated_context={"window": ["window"]})
+    base = {"target": "chair", "caption": "a chair, not the one by the window", "context": {"chair": ["chair"]},
+            "negated_relations": [rel("window", "chair", "near")], "negated_context": {"window": ["window"]}}
     return ParsedGoal(**{**base, **kw})
 
 
