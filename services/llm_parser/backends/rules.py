@@ -372,11 +372,12 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
         else:
             i += 1
     # Only the last noun of a compound is an object: "sofa cushion", "glass display shelf", "coffee table
-    # book"; the nouns before it modify it.
+    # book", "seat pad"; the nouns before it modify it. (A weak mention can be that last noun: the
+    # weak-noun test leaves out verbs the tagger calls nouns, as in "a lamp stands".)
     kept: list[Mention] = []
     for k, m in enumerate(out):
-        nxt = next((o for o in out[k + 1:] if o.kind == "object"), None)
-        if not m.is_pronoun and nxt is not None and _same_compound(words, m.end, nxt.start):
+        nxt = out[k + 1] if k + 1 < len(out) else None
+        if not m.is_pronoun and nxt is not None and not nxt.is_pronoun and _same_compound(words, m.end, nxt.start):
             continue
         if _material_use(words, m):
             continue
