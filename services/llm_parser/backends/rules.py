@@ -708,7 +708,18 @@ class _Resolver:
         return []
 
     def _verbal(self, r: RelPhrase, lo: int) -> bool:
-        return any(self.words[k].pos in ("VERB", "AUX") for k in range(lo, r.start))
+        """A verb in the clause before the phrase ("X sits on A"). A participle that modifies a noun
+        ("striped throw pillow", "framed photo") and a word of a mention are not verbs."""
+        words = self.words
+        for k in range(lo, r.start):
+            w = words[k]
+            if w.pos not in ("VERB", "AUX") or k in self.word_mention:
+                continue
+            if w.tag in ("VBN", "VBG") and k + 1 < len(words) and (words[k + 1].pos in ("NOUN", "PROPN", "ADJ")
+                                                                   or k + 1 in self.word_mention):
+                continue
+            return True
+        return False
 
     def of_head(self, m: Mention, lo: int) -> Mention:
         """"a painting of a sailboat": the phrase is about the painting, not the sailboat."""

@@ -51,6 +51,8 @@ def test_forms_set_covers_every_form() -> None:
                      "negation_f1": 0.9}),
     ("forms_holdout.jsonl", {"relation_f1": 0.9, "color_accuracy": 0.9, "context_f1": 0.9, "part_f1": 0.8,
                              "negation_f1": 0.8}),
+    ("forms_blind.jsonl", {"relation_f1": 0.9, "color_accuracy": 0.9, "context_f1": 0.9, "part_f1": 0.8,
+                           "negation_f1": 0.8}),
 ])
 def test_scores_reach_floor(name: str, floors: dict[str, float]) -> None:
     rows = load_rows(DATA / name)
