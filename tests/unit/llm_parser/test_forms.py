@@ -117,6 +117,8 @@ def test_plurals_and_counts_name_context_objects(text: str, target: str, expecte
 
 @pytest.mark.parametrize("text, target, context", [
     ("Glass coffee table near the sofa.", "coffee table", {"coffee table", "sofa"}),
+    ("A glass display shelf beside the sofa.", "shelf", {"shelf", "sofa"}),  # "display" tagged as a verb
+    ("Glass shower door next to the sink.", "door", {"door", "sink"}),
     ("Bathroom mirror cabinet above the sink.", "cabinet", {"cabinet", "sink"}),
     ("The kitchen cupboard door beside the fridge.", "door", {"door", "refrigerator"}),
     ("A granite worktop next to the stove.", "counter", {"counter", "stove"}),
