@@ -134,6 +134,22 @@ def test_unknown_relation_object_rejected():
         m.Relation(ref="a", tgt="b", rtype="on_top")
 
 
+def test_goal_constraints_are_optional_checked_and_round_trip():
+    old = m.ParsedGoal.model_validate_json('{"target": "bed", "caption": "a bed"}')  # a pre-issue-17 goal
+    assert (old.part_attributes, old.negated_attributes, old.negated_relations, old.negated_context) == ([], [], [], {})
+    q = m.AttributeQuestion(atype="color", q="Is the outlined chair white?", value="white")
+    g = m.ParsedGoal(target="chair", caption="a chair with red legs, not the white one, not by the window",
+                     part_attributes=[m.PartAttribute(part="legs", atype="color", value="red", questions=[q])],
+                     negated_attributes=[m.NegatedAttribute(atype="color", value="white", questions=[q])],
+                     negated_relations=[m.Relation(ref="window", tgt="chair", rtype="near")],
+                     negated_context={"window": ["window"]})
+    assert m.ParsedGoal.model_validate_json(g.model_dump_json()) == g
+    assert g.prompts == ["chair", "window"]
+    with pytest.raises(ValueError, match="negated relation"):
+        m.ParsedGoal(target="chair", caption="a chair", negated_relations=[m.Relation(ref="lamp", tgt="chair",
+                                                                                      rtype="near")])
+
+
 def test_verdict_bins():
     assert [m.verdict_of_score(s).value for s in (0, 4, 5, 10, 11, 15)] == \
         ["no", "no", "unknown", "unknown", "yes", "yes"]
