@@ -1,7 +1,9 @@
 """The ``llm`` backend: the paper's five LLM steps over any OpenAI-compatible chat endpoint.
 
-Steps (prompts in :mod:`services.llm_parser.prompts`): 1 attributes, 2 questions, 3 context filtering
-of spaCy noun chunks, 4 synonym grouping, 5 relations over the allowed names. Every reply is
+Steps (prompts in :mod:`services.llm_parser.prompts`): 1 attributes (the target's, its parts', and the
+ones the text denies), 2 questions, 3 context filtering of spaCy noun chunks, 4 synonym grouping,
+5 relations over the allowed names (stated and denied). The fields added for parts and denials are
+optional in a reply, so a model or prompt that leaves them out still validates. Every reply is
 JSON-schema constrained where the server supports it (``response_format`` ``json_schema``; servers
 that refuse it, like llama.cpp's, get ``json_object`` with the schema) and then validated strictly:
 values must come from the caption or the allowed lists, unknown relation types and names are
