@@ -1,8 +1,8 @@
 """What a goal rules out (``ParsedGoal.negated_relations`` / ``negated_attributes``), checked on one candidate.
 
 A denied relation ("not the one by the window") rejects a candidate when an observed instance of the
-other object, in the candidate's wall-bounded room (or with no room known), makes the relation true by
-the predicates of :mod:`services.planner.relations` (Eq. 5, same tolerances):
+other object, in a wall-bounded room the candidate touches (or with no room known for either), makes
+the relation true by the predicates of :mod:`services.planner.relations` (Eq. 5, same tolerances):
 
 - near: the centres within the near distance;
 - above / below: the height margin, and the two centres within the near distance on the floor plane
@@ -23,7 +23,7 @@ evidence). Each candidate's questions are asked once, on its best view.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,14 +39,14 @@ _TOLERANCES = Tolerances()
 
 
 def denied_relation(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
-                    room_of: Callable[[InstanceSummary], int], viewpoint_xy: tuple[float, float] | None,
+                    rooms_of: Callable[[InstanceSummary], Collection[int]], viewpoint_xy: tuple[float, float] | None,
                     tol: Tolerances = _TOLERANCES) -> str | None:
     """Why ``target`` is ruled out by a denied relation of ``goal`` (None: none holds).
 
-    ``room_of`` gives an instance's room id (-1: unknown); ``viewpoint_xy`` (m) is where the stated
-    relations held, or None.
+    ``rooms_of`` gives the room ids an instance is in or touches (empty: unknown); ``viewpoint_xy``
+    (m) is where the stated relations held, or None.
     """
-    room = room_of(target)
+    mine = set(rooms_of(target))
     tx, ty, tz = (float(v) for v in target.center_m)
     for rel in goal.negated_relations:
         ends = (rel.ref, rel.tgt)
@@ -59,7 +59,8 @@ def denied_relation(target: InstanceSummary, goal: ParsedGoal, instances: Sequen
         for inst in instances:
             if inst.category != other or inst.id == target.id:
                 continue
-            if room >= 0 and room_of(inst) not in (room, -1):
+            theirs = set(rooms_of(inst))
+            if mine and theirs and not mine & theirs:
                 continue
             ox, oy, oz = (float(v) for v in inst.center_m)
             (rx, ry, rz), (gx, gy, gz) = ((tx, ty, tz), (ox, oy, oz)) if rel.ref == goal.target else \

@@ -11,13 +11,15 @@ A candidate is an instance of the mapping service's instance map whose category 
    viewpoints (:mod:`services.planner.relations`), viewpoints restricted to that room.
 
 A rejected candidate is remembered with its reason and the evidence it was judged on; it is not judged
-again until that evidence changes (intrinsic failures are final; an extrinsic rejection is revisited
-when new or moved context instances appear).
+again until that evidence changes (intrinsic failures are final, after their re-queries; an extrinsic
+rejection is revisited when new or moved context instances appear, or the rooms around the candidate
+grow or are re-cut).
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -32,6 +34,8 @@ from services.planner.intrinsic import IntrinsicCheck, IntrinsicState, View
 from services.planner.negation import DeniedAttributes, denied_relation
 from services.planner.relations import Tolerances, Triple, check_triples, room_mask_test
 
+log = logging.getLogger(__name__)
+
 # ask(instance, view, question) -> verdict, or None when the VQA service could not answer.
 Ask = Callable[[InstanceSummary, View, AttributeQuestion], Verdict | None]
 
@@ -39,8 +43,10 @@ Ask = Callable[[InstanceSummary, View, AttributeQuestion], Verdict | None]
 @dataclass(frozen=True)
 class VerifyConfig:
     same_room_geodesic_m: float = 3.0
+    room_touch_m: float = 0.5        # an object counts in every room within this of its centre
     defer_frames: int = 5
     max_requeries: int = 1
+    confirm_no: int = 1              # further views an all-No must survive before it rejects
     unknown_fails: bool = False
     max_context_per_category: int = 3
     max_vqa_per_step: int = 8
@@ -59,6 +65,28 @@ class RoomView:
         if not bool(self.grid.inside(i, j)):
             return -1
         return int(self.labels[int(i), int(j)])
+
+    def rooms_near(self, x_m: float, y_m: float, radius_m: float) -> list[int]:
+        """Room ids with a cell within ``radius_m`` of (x, y), the most frequent first (m).
+
+        An object against a wall, or in a doorway, touches two rooms; a majority vote gives it one and
+        can put it on the wrong side. A room it touches is a room it can be seen and described from.
+        """
+        g = self.grid
+        ci, cj = (int(v) for v in g.to_cell(x_m, y_m))
+        n = int(math.ceil(radius_m / g.cell_m))
+        i0, i1 = max(0, ci - n), min(g.rows, ci + n + 1)
+        j0, j1 = max(0, cj - n), min(g.cols, cj + n + 1)
+        if i0 >= i1 or j0 >= j1:
+            return []
+        win = self.labels[i0:i1, j0:j1]
+        ii, jj = np.mgrid[i0:i1, j0:j1]
+        inside = np.hypot(ii - ci, jj - cj) * g.cell_m <= radius_m
+        ids, counts = np.unique(win[inside & (win >= 0)], return_counts=True)
+        return [int(r) for _, r in sorted(zip(-counts, ids))]
+
+    def area_m2(self, room_id: int) -> float:
+        return float(np.count_nonzero(self.labels == room_id)) * self.grid.cell_m ** 2
 
     def geodesic_from(self, x_m: float, y_m: float, room_id: int, max_m: float) -> Callable[[float, float], float]:
         """Distance (m) from (x, y) through the room's free space (walls block, furniture does not).
@@ -126,12 +154,38 @@ class ExtrinsicResult:
 
 @dataclass
 class Candidate:
+    """One instance of the target's category and what the checks said of it (also for the goal's log)."""
+
     instance_id: int
     intrinsic: IntrinsicCheck | None = None
     rejected: Rejection | None = None
     evidence: tuple | None = None
     accepted: bool = False
     detail: str = ""
+    category: str = ""
+    center_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    first_step: int = -1
+    confirmed: bool = False
+    verdicts: list[str] = field(default_factory=list)   # "step N check: verdict", oldest first
+
+    def note(self, step: int, text: str) -> None:
+        if not self.verdicts or not self.verdicts[-1].endswith(text):
+            self.verdicts.append(f"step {step} {text}")
+            log.info("candidate %s #%d: step %d %s", self.category, self.instance_id, step, text)
+
+    @property
+    def state(self) -> str:
+        if self.accepted:
+            return "accepted"
+        if self.rejected is not None:
+            return "rejected"
+        return "pending" if self.confirmed else "unconfirmed"
+
+    def public(self) -> dict:
+        return {"id": self.instance_id, "category": self.category, "center_m": [round(v, 3) for v in self.center_m],
+                "confirmed": self.confirmed, "first_step": self.first_step, "state": self.state,
+                "reason": self.rejected.reason if self.rejected else self.detail,
+                "verdicts": self.verdicts[-20:]}
 
 
 def _xy(inst: InstanceSummary) -> tuple[float, float]:
@@ -148,13 +202,35 @@ def instance_room(inst: InstanceSummary, rooms: RoomView | None) -> int:
     return rooms.room_at(*_xy(inst)) if rooms is not None else -1
 
 
+def touched_rooms(inst: InstanceSummary, rooms: RoomView | None, radius_m: float) -> list[int]:
+    """The instance's own room first, then any other room within ``radius_m`` of its centre."""
+    own = instance_room(inst, rooms)
+    near = rooms.rooms_near(*_xy(inst), radius_m) if rooms is not None else []
+    return ([own] if own >= 0 else []) + [r for r in near if r != own]
+
+
 def check_extrinsic(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
                     rooms: RoomView | None, cfg: VerifyConfig = VerifyConfig()) -> ExtrinsicResult:
-    """Steps 1-4 of the extrinsic check for one candidate against the current instance map."""
+    """Steps 1-4 of the extrinsic check for one candidate against the current instance map.
+
+    A candidate touching several rooms (against a wall, in a doorway) is checked in each, its own room
+    first; it is accepted from any of them, and rejected with its own room's reason."""
     context_cats = [c for c in goal.context if c != goal.target]
     if not context_cats:
         return ExtrinsicResult(True, "the goal names no context objects")
-    room = instance_room(target, rooms)
+    rooms_to_try = touched_rooms(target, rooms, cfg.room_touch_m) or [-1]
+    first: ExtrinsicResult | None = None
+    for room in rooms_to_try:
+        res = _check_in_room(target, goal, instances, rooms, room, context_cats, cfg)
+        if res.accepted:
+            return res
+        first = first or res
+    assert first is not None
+    return first
+
+
+def _check_in_room(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
+                   rooms: RoomView | None, room: int, context_cats: list[str], cfg: VerifyConfig) -> ExtrinsicResult:
     tx, ty = _xy(target)
     dist_fn: Callable[[float, float], float]
     if rooms is not None and room >= 0:
@@ -166,8 +242,9 @@ def check_extrinsic(target: InstanceSummary, goal: ParsedGoal, instances: Sequen
     for inst in instances:
         if inst.category not in by_cat or inst.id == target.id:
             continue
-        if room >= 0 and instance_room(inst, rooms) not in (room, -1):
-            continue
+        if room >= 0 and instance_room(inst, rooms) not in (room, -1) and \
+                room not in touched_rooms(inst, rooms, cfg.room_touch_m):
+            continue    # a wall-mounted or doorway object counts in every room it touches
         d = dist_fn(*_xy(inst))
         by_cat[inst.category].append((d, inst))
     near = {c: sorted((p for p in v if p[0] <= cfg.same_room_geodesic_m), key=lambda p: p[0])
@@ -221,12 +298,17 @@ def _pool(near: dict, by_cat: dict, cat: str, cfg: VerifyConfig) -> list[Instanc
     return [inst for _, inst in sorted(by_cat.get(cat, []), key=lambda p: p[0])[:cfg.max_context_per_category]]
 
 
-def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary]) -> tuple:
-    """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose."""
+def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[InstanceSummary],
+                rooms: RoomView | None = None, cfg: VerifyConfig = VerifyConfig()) -> tuple:
+    """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose,
+    and the rooms around the candidate with their explored area (to 1 m2). A verdict made on a
+    half-explored map is judged again once the room map there has grown or been re-cut."""
     ctx = (set(goal.context) | set(goal.negated_context)) - {goal.target}
+    around = tuple((r, round(rooms.area_m2(r))) for r in touched_rooms(target, rooms, cfg.room_touch_m)) \
+        if rooms is not None else ()
     return (tuple(round(v, 1) for v in target.center_m),
             tuple(sorted((i.id, i.category, tuple(round(v, 1) for v in i.center_m))
-                         for i in instances if i.category in ctx)))
+                         for i in instances if i.category in ctx)), around)
 
 
 def view_now(inst: InstanceSummary, step: int) -> View | None:
@@ -281,12 +363,31 @@ class Verifier:
         return sorted(cands, key=lambda i: (-i.best_score, i.id))
 
     def reject(self, rec: Candidate, inst: InstanceSummary, reason: str, step: int, evidence: tuple | None) -> None:
-        rec.rejected = Rejection(instance_id=inst.id, category=inst.category, reason=reason[:500], step=step)
+        rec.rejected = Rejection(instance_id=inst.id, category=inst.category, reason=reason[:500], step=step,
+                                 center_m=[round(float(v), 3) for v in inst.center_m])
         rec.evidence = evidence
+        rec.note(step, f"rejected: {reason}")
+
+    def candidate_log(self) -> list[dict]:
+        """Every instance of the target's category seen so far, its state and the checks' verdicts."""
+        return [c.public() for c in self.records.values() if c.category]
+
+    def _track(self, step: int, instances: Sequence[InstanceSummary]) -> None:
+        for inst in instances:
+            if inst.category != self.goal.target:
+                continue
+            rec = self.records.setdefault(inst.id, Candidate(inst.id))
+            if not rec.category:
+                rec.category, rec.first_step = inst.category, step
+            rec.center_m = (float(inst.center_m[0]), float(inst.center_m[1]), float(inst.center_m[2]))
+            if inst.confirmed and not rec.confirmed:
+                rec.note(step, "category confirmed")
+            rec.confirmed = bool(inst.confirmed)
 
     def step(self, step: int, instances: Sequence[InstanceSummary], rooms: RoomView | None, ask: Ask | None
              ) -> VerifyOutcome:
         out = VerifyOutcome()
+        self._track(step, instances)
         by_id = {i.id: i for i in instances}
         if self.accepted_id is not None:
             if self.accepted_id in by_id:
@@ -299,11 +400,11 @@ class Verifier:
         for inst in cands:
             rec = self.records.setdefault(inst.id, Candidate(inst.id))
             if self.baseline:           # VLFM: stop at the first confirmed detection of the category
-                return self._accept(rec, inst, out, "vlfm: first confirmed detection of the category")
+                return self._accept(rec, inst, out, "vlfm: first confirmed detection of the category", step)
             if rec.rejected is not None:
                 if rec.evidence is None:            # final (intrinsic) rejection
                     continue
-                ev = evidence_of(inst, self.goal, instances)
+                ev = evidence_of(inst, self.goal, instances, rooms, self.cfg)
                 if ev == rec.evidence:
                     continue
                 rec.rejected = None                 # new evidence: judge the relations again
@@ -313,7 +414,8 @@ class Verifier:
                     if first is None:
                         continue
                     rec.intrinsic = IntrinsicCheck(list(self.goal.questions), first, self.cfg.defer_frames,
-                                                   self.cfg.max_requeries, self.cfg.unknown_fails)
+                                                   self.cfg.max_requeries, self.cfg.unknown_fails,
+                                                   confirm_no=self.cfg.confirm_no)
                 chk = rec.intrinsic
                 chk.observe(step, view_now(inst, step))
                 while chk.state is IntrinsicState.ASKING and budget > 0 and ask is not None:
@@ -336,6 +438,7 @@ class Verifier:
                     if out.focus is None:
                         out.focus = inst
                     continue
+                rec.note(step, f"intrinsic passed: {chk.reason}")
             if self.options.verify_intrinsic and self.goal.negated_attributes:
                 den = self.denied.check(inst, best_view(inst), ask if budget > 0 else None)
                 out.vqa_calls += den.calls
@@ -346,15 +449,15 @@ class Verifier:
                 if den.reason is not None or not den.done:
                     continue
             if self.options.verify_extrinsic:
-                ev = evidence_of(inst, self.goal, instances)
+                ev = evidence_of(inst, self.goal, instances, rooms, self.cfg)
                 res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
-                why = denied_relation(inst, self.goal, instances, lambda i: instance_room(i, rooms), res.viewpoint_xy,
-                                      self.cfg.tolerances) if res.accepted else None
+                why = denied_relation(inst, self.goal, instances, lambda i: touched_rooms(i, rooms, self.cfg.room_touch_m),
+                                      res.viewpoint_xy, self.cfg.tolerances) if res.accepted else None
                 if not res.accepted or why is not None:
                     self.reject(rec, inst, f"extrinsic: {why or res.reason}", step, ev)
                     continue
-                return self._accept(rec, inst, out, f"extrinsic: {res.reason}")
-            return self._accept(rec, inst, out, "passed the enabled checks")
+                return self._accept(rec, inst, out, f"extrinsic: {res.reason}", step)
+            return self._accept(rec, inst, out, "passed the enabled checks", step)
         return out
 
     def fallback(self, instances: Sequence[InstanceSummary]) -> InstanceSummary | None:
@@ -369,9 +472,11 @@ class Verifier:
                 best = inst
         return best
 
-    def _accept(self, rec: Candidate, inst: InstanceSummary, out: VerifyOutcome, detail: str) -> VerifyOutcome:
+    def _accept(self, rec: Candidate, inst: InstanceSummary, out: VerifyOutcome, detail: str,
+                step: int) -> VerifyOutcome:
         rec.accepted = True
         rec.detail = detail
+        rec.note(step, f"accepted: {detail}")
         self.accepted_id = inst.id
         out.accepted = inst
         return out

@@ -70,9 +70,10 @@ def test_instances_in_another_room_do_not_count() -> None:
     g = chair_goal()
     chair = inst(1, "chair", 4.5, 2.0, room=0)
     window = inst(2, "window", 5.6, 2.0, room=1)   # 1.1 m away, behind the wall
-    room_of = {1: 0, 2: 1}.__getitem__
-    assert denied_relation(chair, g, [chair, window], lambda i: room_of(i.id), None) is None
-    assert denied_relation(chair, g, [chair, window], lambda i: -1, None) is not None
+    rooms_of = {1: [0], 2: [1]}.__getitem__
+    assert denied_relation(chair, g, [chair, window], lambda i: rooms_of(i.id), None) is None
+    assert denied_relation(chair, g, [chair, window], lambda i: [], None) is not None      # rooms unknown
+    assert denied_relation(chair, g, [chair, window], lambda i: [0, 1], None) is not None  # both touch the wall
 
 
 def test_a_stated_relation_and_a_denied_one_together() -> None:
@@ -97,9 +98,9 @@ def test_above_and_below_need_the_objects_one_over_the_other() -> None:
                    negated_relations=[rel("desk", "lamp", "above")], negated_context={"desk": ["desk"]})
     lamp = inst(1, "lamp", 1.0, 1.0, z=0.9)
     far_desk = inst(2, "desk", 4.0, 3.5, z=0.4)    # lower, but 3.9 m away: not under the lamp
-    assert denied_relation(lamp, g, [lamp, far_desk], lambda i: 0, None) is None
+    assert denied_relation(lamp, g, [lamp, far_desk], lambda i: [0], None) is None
     near_desk = inst(3, "desk", 1.1, 1.0, z=0.4)
-    assert denied_relation(lamp, g, [lamp, near_desk], lambda i: 0, None) is not None
+    assert denied_relation(lamp, g, [lamp, near_desk], lambda i: [0], None) is not None
 
 
 def test_view_dependent_denials_need_the_viewpoint_of_the_stated_relations() -> None:
@@ -107,9 +108,9 @@ def test_view_dependent_denials_need_the_viewpoint_of_the_stated_relations() -> 
                    negated_relations=[rel("sofa", "chair", "left")], negated_context={"sofa": ["sofa"]})
     chair, sofa = inst(1, "chair", 2.0, 3.0), inst(2, "sofa", 2.0, 2.0)
     # Viewer at (0, 2) looking along +x at the sofa: the chair (y = 3) is on the viewer's left.
-    assert denied_relation(chair, g, [chair, sofa], lambda i: 0, (0.0, 2.0), Tolerances()) is not None
-    assert denied_relation(chair, g, [chair, sofa], lambda i: 0, (4.0, 2.0), Tolerances()) is None
-    assert denied_relation(chair, g, [chair, sofa], lambda i: 0, None) is None  # narrator unknown
+    assert denied_relation(chair, g, [chair, sofa], lambda i: [0], (0.0, 2.0), Tolerances()) is not None
+    assert denied_relation(chair, g, [chair, sofa], lambda i: [0], (4.0, 2.0), Tolerances()) is None
+    assert denied_relation(chair, g, [chair, sofa], lambda i: [0], None) is None  # narrator unknown
 
 
 def not_colour(value: str) -> NegatedAttribute:
@@ -151,4 +152,4 @@ def test_without_negations_nothing_changes() -> None:
     g = ParsedGoal(target="chair", caption="a chair", context={"chair": ["chair"]})
     d = DeniedAttributes(g)
     assert d.check(inst(1, "chair", 1, 1), None, None).done
-    assert denied_relation(inst(1, "chair", 1, 1), g, [], lambda i: 0, None) is None
+    assert denied_relation(inst(1, "chair", 1, 1), g, [], lambda i: [0], None) is None
