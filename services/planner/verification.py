@@ -31,6 +31,7 @@ from services.common.geometry import GridSpec
 from services.common.messages import (AttributeQuestion, InstanceSummary, ParsedGoal, PlannerOptions, Rejection,
                                       Verdict)
 from services.planner.intrinsic import IntrinsicCheck, IntrinsicState, View
+from services.planner.negation import DeniedAttributes, denied_relation
 from services.planner.relations import Tolerances, Triple, check_triples, room_mask_test
 
 log = logging.getLogger(__name__)
@@ -305,7 +306,7 @@ def evidence_of(target: InstanceSummary, goal: ParsedGoal, instances: Sequence[I
     """What an extrinsic verdict depended on: the candidate's and every context instance's rounded pose,
     and the rooms around the candidate with their explored area (to 1 m2). A verdict made on a
     half-explored map is judged again once the room map there has grown or been re-cut."""
-    ctx = set(goal.context) - {goal.target}
+    ctx = (set(goal.context) | set(goal.negated_context)) - {goal.target}
     around = tuple((r, round(rooms.area_m2(r))) for r in touched_rooms(target, rooms, cfg.room_touch_m)) \
         if rooms is not None else ()
     return (tuple(round(v, 1) for v in target.center_m),
@@ -351,6 +352,7 @@ class Verifier:
         self.cfg = cfg
         self.records: dict[int, Candidate] = {}
         self.accepted_id: int | None = None
+        self.denied = DeniedAttributes(goal)
 
     @property
     def baseline(self) -> bool:
@@ -442,11 +444,22 @@ class Verifier:
                         out.focus = inst
                     continue
                 rec.note(step, f"intrinsic passed: {chk.reason}", self.label)
+            if self.options.verify_intrinsic and self.goal.negated_attributes:
+                den = self.denied.check(inst, best_view(inst), ask if budget > 0 else None)
+                out.vqa_calls += den.calls
+                out.vqa_failures += den.failures
+                budget -= den.calls
+                if den.reason is not None:
+                    self.reject(rec, inst, f"intrinsic: {den.reason}", step, None)
+                if den.reason is not None or not den.done:
+                    continue
             if self.options.verify_extrinsic:
                 ev = evidence_of(inst, self.goal, instances, rooms, self.cfg)
                 res = check_extrinsic(inst, self.goal, instances, rooms, self.cfg)
-                if not res.accepted:
-                    self.reject(rec, inst, f"extrinsic: {res.reason}", step, ev)
+                why = denied_relation(inst, self.goal, instances, lambda i: touched_rooms(i, rooms, self.cfg.room_touch_m),
+                                      res.viewpoint_xy, self.cfg.tolerances) if res.accepted else None
+                if not res.accepted or why is not None:
+                    self.reject(rec, inst, f"extrinsic: {why or res.reason}", step, ev)
                     continue
                 return self._accept(rec, inst, out, f"extrinsic: {res.reason}", step)
             return self._accept(rec, inst, out, "passed the enabled checks", step)

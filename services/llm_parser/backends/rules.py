@@ -20,12 +20,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from services.common.messages import Intrinsic, ParsedGoal, Relation, RelationType
+from services.common.messages import (
+    AttributeType,
+    Intrinsic,
+    NegatedAttribute,
+    ParsedGoal,
+    PartAttribute,
+    Relation,
+    RelationType,
+)
 from services.llm_parser import lexicon as lx
 from services.llm_parser.goal_text import GoalText
+from services.llm_parser.negation import Scope, alternatives, in_scope, negation_scopes, split_denied_context
 from services.llm_parser.nlp import Word, words_of
-from services.llm_parser.questions import template_questions
-from services.llm_parser.relation_set import RelationSet
+from services.llm_parser.questions import negated_attribute, part_attribute, template_questions
+from services.llm_parser.relation_set import RelationSet, fold_denied
 
 NAME = "rules"
 
@@ -72,7 +81,7 @@ _add("near", "next to", "beside", "besides", "by", "near", "nearby", "near to", 
      "nearest to", "adjacent to", "alongside", "along", "around", "against", "at", "by the side of",
      "at the side of", "on the side of", "on either side of", "on both sides of", "on each side of",
      "at the foot of", "at the end of", "at the head of", "at the bottom of", "across from", "opposite",
-     "opposite to", "opposite of", "facing", "at the edge of", "on either side", "on both sides",
+     "opposite to", "opposite of", "facing", "faces", "face", "faced", "at the edge of", "on either side", "on both sides",
      "on each side", "on both sides", "on either side", "right by", "neighboring", "neighbouring", "not far from",
      "a few steps from", "within reach of", "to the side of", "next door to", "flank", "flanks", "flanking")
 _add("near", "flanked by", "surrounded by", "accompanied by", "framed by", passive=True)
@@ -85,6 +94,8 @@ _add("behind", "behind", "in back of", "at the back of", "in the back of", "at t
      "back of")
 _add("between", "between", "in between", "in the middle of", "amid", "amidst", "among", "amongst")
 _MAX_REL = max(len(k) for k in _REL)
+# Relation words that are also common nouns ("the face of the clock"): relations only as verbs.
+_VERB_ONLY = frozenset({("face",), ("faces",), ("faced",)})
 # Elliptical uses without an object ("a dresser with a mirror on top", "with a lamp nearby").
 _ELLIPTIC = frozenset({("on", "top"), ("on", "it"), ("nearby",), ("above",), ("below",), ("underneath",),
                        ("beneath",), ("behind",), ("in", "front"), ("beside",), ("next", "to"),
@@ -146,6 +157,7 @@ class Analysis:
     sentence_of: list[int]
     ignored: list[str] = field(default_factory=list)  # instruction-like sentences left out
     ignored_spans: list[tuple[int, int]] = field(default_factory=list)  # their character spans
+    negations: list[Scope] = field(default_factory=list)  # word spans a negation cue denies
 
 
 # --------------------------------------------------------------------------------------------------
@@ -188,7 +200,8 @@ def _frame_phrases(words: list[Word]) -> list[FramePhrase]:
             if not got and not (lw in _FRAME_INTENS):
                 break
             k += 1
-        if not pos or k == j:
+        # "on the top": the top of an object ("a clock on the top"), not of the image.
+        if not pos or k == j or (words[i].lower == "on" and set(pos) == {"v"}):
             i += 1
             continue
         if k < n and words[k].lower in _FRAME_AREA:
@@ -214,11 +227,16 @@ def _frame_phrases(words: list[Word]) -> list[FramePhrase]:
     return out
 
 
-def _is_color_start(w: Word) -> bool:
-    lw = w.lower
+def _colored_base(lw: str) -> str | None:
+    """"honey-colored" -> "honey": a "-colored" compound names a colour whatever its first part is."""
     if lw.endswith(("-colored", "-coloured")):
-        lw = lw.rsplit("-", 1)[0]
-    return lx.is_color_word(lw) or lw in lx.COLOR_MODIFIERS
+        base = lw.rsplit("-", 1)[0]
+        return base if base.replace("-", "").isalpha() else None
+    return None
+
+
+def _is_color_start(w: Word) -> bool:
+    return lx.is_color_word(w.lower) or w.lower in lx.COLOR_MODIFIERS or _colored_base(w.lower) is not None
 
 
 def _color_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, str]]:
@@ -240,8 +258,8 @@ def _color_spans(words: list[Word], blocked: set[int]) -> list[tuple[int, int, s
                 toks.append(lw)
                 has_color = True
                 j += 1
-            elif lw.endswith(("-colored", "-coloured")) and lx.is_color_word(lw.rsplit("-", 1)[0]):
-                toks.append(lw.rsplit("-", 1)[0])
+            elif _colored_base(lw) is not None:
+                toks.append(_colored_base(lw))
                 has_color = True
                 j += 1
             elif lw in lx.COLOR_MODIFIERS and j + 1 < n and (_is_color_start(words[j + 1])):
@@ -315,7 +333,7 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
             i += 1
             continue
         lw = words[i].lower
-        if lw in PRONOUNS or (lw == "one" and i > 0 and words[i - 1].lower in ("the", "this", "that")):
+        if lw in PRONOUNS or _pro_one(words, i):
             out.append(Mention(i, i + 1, lw, None, "pronoun"))
             i += 1
             continue
@@ -353,14 +371,52 @@ def _mentions(words: list[Word], blocked: set[int], target: str | None) -> list[
             i = hit.end
         else:
             i += 1
-    # A mention right before another is a noun modifier ("sofa cushion", "glass table"), not an object.
+    # Only the last noun of a compound is an object: "sofa cushion", "glass display shelf", "coffee table
+    # book", "seat pad"; the nouns before it modify it. (A weak mention can be that last noun: the
+    # weak-noun test leaves out verbs the tagger calls nouns, as in "a lamp stands".)
     kept: list[Mention] = []
     for k, m in enumerate(out):
         nxt = out[k + 1] if k + 1 < len(out) else None
-        if nxt is not None and nxt.start == m.end and not m.is_pronoun and nxt.kind == "object":
+        if not m.is_pronoun and nxt is not None and not nxt.is_pronoun and _same_compound(words, m.end, nxt.start):
+            continue
+        if _material_use(words, m):
             continue
         kept.append(m)
     return kept
+
+
+def _same_compound(words: list[Word], a: int, b: int) -> bool:
+    """True if words[a:b] (between two mentions) are nouns only, so both mentions are one compound."""
+    return all(words[k].pos in ("NOUN", "PROPN") for k in range(a, b))
+
+
+def _material_use(words: list[Word], m: Mention) -> bool:
+    """A one-word mention that names a material in use, not an object: "the frame is black iron", "a
+    shelf of dark glass": a singular material noun that is a copula's complement or the object of
+    "of"/"in"/"from" (through colours and adjectives). With a determiner it is an object ("a glass")."""
+    if m.end - m.start != 1 or m.kind != "object":
+        return False
+    w = words[m.start]
+    if w.lemma not in lx.MATERIALS or w.lower != w.lemma:
+        return False
+    k = m.start - 1
+    while k >= 0 and (_is_color_start(words[k]) or words[k].pos == "ADJ" or words[k].lemma in lx.MATERIALS):
+        k -= 1
+    return k >= 0 and (words[k].lower in ("of", "in", "from") or words[k].pos == "AUX")
+
+
+def _pro_one(words: list[Word], i: int) -> bool:
+    """"one" standing for a noun ("the one by the window", "the grey one"), not the numeral ("one lamp",
+    "one of the chairs")."""
+    if words[i].lower != "one":
+        return False
+    if i + 1 < len(words) and (words[i + 1].pos in ("NOUN", "PROPN", "ADJ", "NUM") or words[i + 1].lower == "of"):
+        return False
+    k = i - 1
+    while k >= 0 and (words[k].pos == "ADJ" or _is_color_start(words[k]) or lx.is_shape_word(words[k].lower)
+                      or words[k].lemma in lx.MATERIALS):
+        k -= 1
+    return k >= 0 and words[k].lower in ("the", "this", "that", "a", "another")
 
 
 def _maybe_object(w: Word) -> bool:
@@ -395,6 +451,8 @@ def _relation_phrases(words: list[Word], blocked: set[int]) -> list[RelPhrase]:
         hit = None
         for size in range(min(_MAX_REL, n - i), 0, -1):
             key = tuple(w.lower for w in words[i:i + size])
+            if key in _VERB_ONLY and words[i].pos != "VERB":
+                continue
             if key in _REL and not any(k in blocked for k in range(i, i + size)):
                 hit = (size, *_REL[key])
                 break
@@ -429,6 +487,14 @@ def _mention_starting_after(mentions: list[Mention], j: int, words: list[Word], 
         if w.pos in ("NOUN", "PROPN") and k + 1 < stop and (k + 1 in by_start or words[k + 1].pos == "NOUN"):
             k += 1
             continue
+        # A quantity, part or region of the object: "a row of coat hooks", "the surface of the dresser".
+        if w.pos in ("NOUN", "PROPN") and k + 2 < stop and words[k + 1].lower == "of":
+            k += 2
+            continue
+        # A participle modifying the object: "stacked storage boxes", "folded towels".
+        if w.tag in ("VBN", "VBG") and k + 1 < stop and (k + 1 in by_start or words[k + 1].pos in ("NOUN", "ADJ")):
+            k += 1
+            continue
         if (w.lower in DETERMINERS or w.pos in ("ADJ", "NUM", "DET") or lx.is_color_word(w.lower)
                 or w.lower in lx.COLOR_MODIFIERS or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower)
                 or w.lower in ("and", ",", "-", "'s", "very", "quite", "rather", "sized", "looking")):
@@ -449,7 +515,7 @@ def _attach_objects(a: Analysis) -> None:
         first = _mention_starting_after(mentions, r.end, words, sent_end, starts)
         if first is None:
             key = tuple(w.lower for w in words[r.start:r.end])
-            r.elliptic = key in _ELLIPTIC or key[-1:] in {("top",), ("nearby",)}
+            r.elliptic = key in _ELLIPTIC or key[-1:] in {("top",), ("nearby",)} or _region_of_owner(words, r.end)
             continue
         r.objects.append(first)
         if r.rtype == "between" or first.kind != "pronoun":
@@ -477,6 +543,15 @@ def _attach_objects(a: Analysis) -> None:
                 break
 
 
+def _region_of_owner(words: list[Word], j: int) -> bool:
+    """"a nightstand with a clock on the top", "... on the surface": a region of an object with no
+    "of X" after it is a region of the object the sentence is about (the relation is elliptic)."""
+    if j < len(words) and words[j].lower in ("the", "its", "their"):
+        j += 1
+    return (j < len(words) and words[j].lemma in lx.OBJECT_REGIONS
+            and not (j + 1 < len(words) and words[j + 1].lower == "of"))
+
+
 def _starts_relation(a: Analysis, k: int) -> bool:
     return any(r.start == k for r in a.relations)
 
@@ -491,6 +566,7 @@ class _Resolver:
         self.words = a.words
         self.end_at = {m.end: m for m in a.mentions}
         self.start_at = {m.start: m for m in a.mentions}
+        self.word_mention = {k: m for m in a.mentions for k in range(m.start, m.end)}
         self.object_ids = {id(o) for r in a.relations for o in r.objects}
         self.rel_spans = {(r.start, r.end) for r in a.relations}
         self.rel_end_at = {r.end: r for r in a.relations}
@@ -632,7 +708,18 @@ class _Resolver:
         return []
 
     def _verbal(self, r: RelPhrase, lo: int) -> bool:
-        return any(self.words[k].pos in ("VERB", "AUX") for k in range(lo, r.start))
+        """A verb in the clause before the phrase ("X sits on A"). A participle that modifies a noun
+        ("striped throw pillow", "framed photo") and a word of a mention are not verbs."""
+        words = self.words
+        for k in range(lo, r.start):
+            w = words[k]
+            if w.pos not in ("VERB", "AUX") or k in self.word_mention:
+                continue
+            if w.tag in ("VBN", "VBG") and k + 1 < len(words) and (words[k + 1].pos in ("NOUN", "PROPN", "ADJ")
+                                                                   or k + 1 in self.word_mention):
+                continue
+            return True
+        return False
 
     def of_head(self, m: Mention, lo: int) -> Mention:
         """"a painting of a sailboat": the phrase is about the painting, not the sailboat."""
@@ -674,8 +761,16 @@ _PREDICATIVE_SKIP = frozenset({"is", "are", "was", "were", "be", "being", "been"
                                "appear", "seems", "seem", "painted", "colored", "coloured", "finished",
                                "upholstered", "done", "mostly", "mainly", "primarily", "predominantly",
                                "entirely", "all", "completely", "very", "quite", "rather", "pretty", "a", "an",
-                               "the", "in", "of", "shade", "color", "colour", "tone", "hue", "and", "fully",
-                               "largely", "also", "both", "clearly", "its", "it"})
+                               "the", "in", "of", "from", "shade", "color", "colour", "tone", "hue", "and", "fully",
+                               "largely", "also", "both", "clearly", "its", "it", "not", "n't", "never", "neither",
+                               "nor", "but"})
+
+
+def _describes(w: Word) -> bool:
+    """A word that can stand in a row of predicates before a colour: "wooden, light brown", "round, not
+    square", "metal, painted olive green" (adjectives, colours, shapes, materials, participles)."""
+    return (w.pos == "ADJ" or w.tag == "VBN" or w.lemma in lx.MATERIALS or _is_color_start(w)
+            or lx.is_shape_word(w.lower))
 
 
 def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Mention | None:
@@ -684,7 +779,7 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
     # Attributive: the noun the attribute precedes within its noun phrase.
     k = end
     while k < n:
-        if k in res.start_at:
+        if k in res.start_at and not (res.start_at[k].kind == "weak" and _in_bare_phrase(words, start, words[k])):
             return res.start_at[k]
         w = words[k]
         if (w.pos == "ADJ" or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower) or lx.is_color_word(w.lower)
@@ -709,6 +804,8 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
         if w.pos in ("NOUN", "PROPN") and k + 1 in res.start_at:  # noun modifier: "black flat-screen tv"
             k += 1
             continue
+        if w.pos in ("NOUN", "PROPN") and _in_bare_phrase(words, start, w):
+            break  # "upholstered in mustard corduroy": what the owner is covered in; predicative, below
         if w.pos in ("NOUN", "PROPN") and w.lemma not in ("color", "colour", "tone", "finish", "hue"):
             return None  # it colours some other, unlisted thing ("a red cushion", "a white shade")
         break
@@ -724,11 +821,155 @@ def _attribute_owner(a: Analysis, start: int, end: int, res: _Resolver) -> Menti
             return res.nearest_before(k, lo)
         if w.lower == "," and k - 1 >= lo and k in res.end_at:
             return res.end_at[k]
-        if w.lower in _PREDICATIVE_SKIP or w.pos in ("ADV", "AUX") or (w.pos == "ADJ" and w.lower != "its"):
+        if w.lower == "," and k - 1 >= lo and _describes(words[k - 1]):
+            k -= 1  # a row of predicates: "is wooden, light brown"
+            continue
+        if w.lower in _PREDICATIVE_SKIP or w.pos in ("ADV", "AUX") or (w.pos == "ADJ" and w.lower != "its") \
+                or _describes(w):
+            k -= 1  # "made of pale grey stone", "glazed in turquoise", "is metal, painted olive green"
+            continue
+        return None
+    return None
+
+
+def _in_bare_phrase(words: list[Word], start: int, head: Word) -> bool:
+    """A colour inside a noun phrase with no determiner after "in" ("upholstered in mustard
+    corduroy"), or after "of" with a singular head ("curtains of sheer white linen"), says what the
+    owner is made or covered of: it is the owner's colour. With a determiner the phrase names an
+    object ("a plant in a blue pot")."""
+    k = start - 1
+    while k >= 0 and (words[k].pos == "ADJ" or words[k].tag == "VBN"):
+        k -= 1
+    return k >= 0 and (words[k].lower == "in" or (words[k].lower == "of" and head.tag == "NN"))
+
+
+@dataclass
+class _Part:
+    """An attribute span that describes a part of ``owner`` ("a sofa with green cushions")."""
+
+    owner: Mention
+    noun: str  # the part as written, compounds kept ("seat cushion")
+    phrase: str  # the part with its attributes, for questions ("black metal legs")
+    plural: bool
+
+
+def _np_word(w: Word) -> bool:
+    """A word that can sit inside a noun phrase before or at its head."""
+    return (w.pos in ("NOUN", "PROPN", "ADJ", "NUM", "DET") or w.tag in ("VBN", "VBG") or _is_color_start(w)
+            or w.lemma in lx.MATERIALS or lx.is_shape_word(w.lower) or w.lower == "-")
+
+
+def _np_start(words: list[Word], k: int, lo: int) -> int:
+    """First word of the noun phrase whose word ``k`` is in it (possessives excluded: "its", "X's")."""
+    while k - 1 >= lo and _np_word(words[k - 1]) and words[k - 1].lower not in ("its", "their", "'s"):
+        k -= 1
+    return k
+
+
+def _head_after(words: list[Word], end: int) -> int | None:
+    """Head noun of the noun phrase an attribute span precedes: "green cushions", "black metal legs",
+    "red seat cushion" (the last noun of the noun run); None if no noun follows inside the phrase."""
+    k, n = end, len(words)
+    while k < n and words[k].pos not in ("NOUN", "PROPN") and (
+            words[k].pos == "ADJ" or words[k].tag in ("VBN", "VBG") or _is_color_start(words[k])
+            or lx.is_shape_word(words[k].lower) or words[k].lower == "-"):
+        k += 1
+    if k >= n or words[k].pos not in ("NOUN", "PROPN"):
+        return None
+    while k + 1 < n and words[k + 1].pos in ("NOUN", "PROPN"):
+        k += 1
+    # "is white steel", "of grey oak": a material is what the thing is made of, not a part of it.
+    return None if words[k].lemma in lx.MATERIALS else k
+
+
+def _subject_before(a: Analysis, start: int, lo: int) -> int | None:
+    """Head noun of the subject a predicative attribute at ``start`` is said of ("its handles are
+    black" -> handles), by the same walk back as the predicative owner; None if there is none."""
+    words = a.words
+    k = start - 1
+    while k >= lo:
+        w = words[k]
+        if w.pos in ("NOUN", "PROPN"):
+            return k
+        if w.lower in _PREDICATIVE_SKIP - {"its", "it", "the", "a", "an"} or w.pos in ("ADV", "AUX") \
+                or (w.lower == "," and k - 1 >= lo and _describes(words[k - 1])) or w.pos == "ADJ":
             k -= 1
             continue
         return None
     return None
+
+
+def _possessor(a: Analysis, np_start: int, lo: int, res: _Resolver) -> Mention | None:
+    """Who owns the noun phrase at ``np_start``: "its" / "their" (the target), "the sofa's", or the
+    owner of a "with"/"has" list it belongs to ("a bed with a white headboard and grey sheets")."""
+    words = a.words
+    k = np_start - 1
+    if k < lo:
+        return None
+    if words[k].lower in ("its", "their"):
+        return res.start_at.get(k) or Mention(k, k + 1, words[k].lower, None, "pronoun")
+    if words[k].lower == "'s":
+        return res.end_at.get(k)
+    while k >= lo:
+        w = words[k]
+        if w.lower in WITH_MARKERS:
+            return res.owner_of_marker(k, lo)
+        if w.lower in ("and", ",") or _np_word(w):
+            k -= 1
+            continue
+        return None
+    return None
+
+
+def _part_of(a: Analysis, start: int, end: int, res: _Resolver) -> _Part | None:
+    """The part an attribute span at [start, end) describes, with its owner; None when it describes a
+    whole object (the target or another one) or a pattern ("blue with white accents")."""
+    words = a.words
+    lo, _ = res.sentence_bounds(start)
+    head = _head_after(words, end)
+    if head is not None:  # attributive: "a sofa with green cushions", "its red legs"
+        if _placed_on_owner(a, head + 1):
+            return None  # "a desk with a red lamp on it": an object placed on the owner, not a part of it
+        np_start = _np_start(words, start, lo)
+        phrase_start = next((k for k in range(np_start, start) if words[k].pos not in ("DET", "NUM")), start)
+    else:  # predicative: "its handles are black", "the lamp's shade is pale green"
+        head = _subject_before(a, start, lo)
+        if head is None:
+            return None
+        np_start = _np_start(words, head, lo)
+        phrase_start = None
+        of_part = np_start - 2
+        if of_part >= lo and words[np_start - 1].lower == "of" and head in res.word_mention \
+                and words[of_part].pos in ("NOUN", "PROPN") and _unknown_noun(res, of_part):
+            # "the legs of the table are black": the part is the noun before "of", the owner after it
+            return _Part(res.word_mention[head], words[of_part].lower, "", words[of_part].tag == "NNS")
+    if words[head].lemma in lx.PATTERN_NOUNS:
+        return None
+    owner = _possessor(a, np_start, lo, res)
+    if owner is None or res.word_mention.get(head) is owner:
+        return None
+    noun_start = head  # the part's compound, without a material in front: "black metal legs" -> "legs"
+    while noun_start - 1 >= max(lo, end) and words[noun_start - 1].pos in ("NOUN", "PROPN") \
+            and words[noun_start - 1].lemma not in lx.MATERIALS:
+        noun_start -= 1
+    noun = " ".join(w.lower for w in words[noun_start:head + 1])
+    phrase = "" if phrase_start is None else " ".join(w.lower for w in words[phrase_start:head + 1])
+    return _Part(owner, noun, phrase, words[head].tag in ("NNS", "NNPS"))
+
+
+def _unknown_noun(res: _Resolver, k: int) -> bool:
+    """Word ``k`` is not part of a known object's mention (it may be a part: "legs", "frame")."""
+    m = res.word_mention.get(k)
+    return m is None or m.kind == "weak"
+
+
+def _placed_on_owner(a: Analysis, k: int) -> bool:
+    """True if a relation phrase starting at word ``k`` points back at the owner ("on it", "on top",
+    "beside it"): the noun before it is then an object placed there, not a part."""
+    for r in a.relations:
+        if r.start == k:
+            return r.elliptic or (bool(r.objects) and all(o.is_pronoun for o in r.objects))
+    return False
 
 
 # --------------------------------------------------------------------------------------------------
@@ -781,7 +1022,8 @@ def analyse(text: str, target: str | None) -> Analysis:
     rel_words = {k for r in relations for k in range(r.start, r.end)}
     mentions = [m for m in mentions if not any(k in rel_words for k in range(m.start, m.end))
                 or m.is_pronoun and any(m is o for r in relations for o in r.objects)]
-    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored, spans)
+    a = Analysis(words, mentions, relations, frames, colors, shapes, sentence_of, ignored, spans,
+                 negation_scopes(words, skip=rel_words | blocked))
     _attach_objects(a)
     return a
 
@@ -807,18 +1049,20 @@ class RulesParser:
             ext = analyse(goal.extrinsic, target) if goal.extrinsic else None
             intr = ext if (ext is not None and goal.intrinsic == goal.extrinsic) else (
                 analyse(goal.intrinsic, target) if goal.intrinsic else None)
-        context: dict[str, list[str]] = {target: []}
-        relations: list[Relation] = []
-        intrinsic = Intrinsic()
+        extrinsic = Extrinsic({target: []}, [])
+        attributes = Attributes(Intrinsic())
         if intr is not None:
-            intrinsic = _intrinsic(intr, target)
+            attributes = _attributes(intr, target, warnings)
         if ext is not None:
-            context, relations = _context_and_relations(ext, target, warnings)
+            extrinsic = _context_and_relations(ext, target, warnings)
+        context = extrinsic.context
         if not context.get(target):
             context[target] = [target]
-        return ParsedGoal(target=target, caption=goal.caption, intrinsic=intrinsic,
-                          questions=template_questions(target, intrinsic), context=context,
-                          relations=relations, backend=NAME, warnings=warnings)
+        return ParsedGoal(target=target, caption=goal.caption, intrinsic=attributes.intrinsic,
+                          questions=template_questions(target, attributes.intrinsic), context=context,
+                          relations=extrinsic.relations, part_attributes=attributes.parts,
+                          negated_attributes=attributes.negated, negated_relations=extrinsic.negated_relations,
+                          negated_context=extrinsic.negated_context, backend=NAME, warnings=warnings)
 
 
 def _is_target(m: Mention, target: str, direct: bool) -> bool:
@@ -859,19 +1103,48 @@ def infer_target(a: Analysis | None) -> str | None:
     return None
 
 
-def _intrinsic(a: Analysis, target: str) -> Intrinsic:
+@dataclass
+class Attributes:
+    """What a text says about the target's look: its own colour/shape, its parts', and what it is not."""
+
+    intrinsic: Intrinsic
+    parts: list[PartAttribute] = field(default_factory=list)
+    negated: list[NegatedAttribute] = field(default_factory=list)
+
+
+def _attributes(a: Analysis, target: str, warnings: list[str]) -> Attributes:
     res = _Resolver(a)
     key = _target_resolver(a, target)
-    color = shape = None
-    for s, e, value in a.colors:
-        owner = _attribute_owner(a, s, e, res)
-        if owner is not None and key(owner) == target and color is None:
-            color = value
-    for s, e, value in a.shapes:
-        owner = _attribute_owner(a, s, e, res)
-        if owner is not None and key(owner) == target and shape is None:
-            shape = value
-    return Intrinsic(color=_fit(color), shape=_fit(shape))
+    own: dict[AttributeType, str | None] = {AttributeType.COLOR: None, AttributeType.SHAPE: None}
+    parts: dict[tuple[str, AttributeType], PartAttribute] = {}
+    negated: dict[tuple[AttributeType, str], NegatedAttribute] = {}
+    for atype, spans in ((AttributeType.COLOR, a.colors), (AttributeType.SHAPE, a.shapes)):
+        for s, e, value in spans:
+            denied = in_scope(a.negations, s)
+            part = _part_of(a, s, e, res)
+            if part is not None and key(part.owner) == target:
+                if denied:
+                    warnings.append(f"left out a denied attribute of a part: not {value} {part.noun}")
+                elif (part.noun, atype) not in parts:
+                    parts[(part.noun, atype)] = part_attribute(target, _fit(part.noun, 128) or part.noun, atype,
+                                                               _fit(value) or value, part.phrase or None, part.plural)
+                continue
+            owner = _attribute_owner(a, s, e, res)
+            if owner is None or key(owner) != target:
+                continue
+            if denied:
+                for v in alternatives(value):
+                    negated.setdefault((atype, v), negated_attribute(target, atype, _fit(v) or v))
+            elif own[atype] is None:
+                own[atype] = value
+    # A value both stated and denied ("white, not white") says nothing: keep neither.
+    for (atype, v) in list(negated):
+        if own[atype] == v:
+            warnings.append(f"dropped {atype.value} '{v}': both stated and denied")
+            own[atype] = None
+            del negated[(atype, v)]
+    intrinsic = Intrinsic(color=_fit(own[AttributeType.COLOR]), shape=_fit(own[AttributeType.SHAPE]))
+    return Attributes(intrinsic, list(parts.values())[:16], list(negated.values())[:16])
 
 
 def _fit(value: str | None, limit: int = 64) -> str | None:
@@ -881,8 +1154,17 @@ def _fit(value: str | None, limit: int = 64) -> str | None:
     return value[:limit].rsplit(" ", 1)[0].rstrip(" ,")
 
 
-def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tuple[dict[str, list[str]],
-                                                                                   list[Relation]]:
+@dataclass
+class Extrinsic:
+    """Context objects and relations of a text: stated ones, and the ones it rules out."""
+
+    context: dict[str, list[str]]
+    relations: list[Relation]
+    negated_relations: list[Relation] = field(default_factory=list)
+    negated_context: dict[str, list[str]] = field(default_factory=dict)
+
+
+def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> Extrinsic:
     res = _Resolver(a)
     key = _target_resolver(a, target)
     context: dict[str, list[str]] = {target: []}
@@ -890,6 +1172,7 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         warnings.append(f"ignored an instruction-like sentence: '{sent[:80]}'")
     used_weak: set[int] = set()
     triples: list[tuple[str, str, str]] = []
+    denied: set[int] = set()  # indices into triples of relations inside a negation's scope
 
     def label(m: Mention, owner: Mention | None = None) -> str | None:
         if m.is_pronoun and owner is not None:
@@ -936,6 +1219,8 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
                 for m in (subj, obj):
                     if m.kind == "weak":
                         used_weak.add(id(m))
+                if in_scope(a.negations, r.start):
+                    denied.add(len(triples))
                 triples.append((ref, tgt, rtype))
 
     # Frame-relative positions: pairwise relations between objects placed in different image regions.
@@ -950,6 +1235,10 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
                 placed.append((lab, f.positions))
     triples += _frame_relations(placed, target)
 
+    # Objects named only inside a negation and only by denied relations are not context: nothing
+    # requires them near the target ("a chair, not the one by the window").
+    stated = {lab for k, t in enumerate(triples) if k not in denied for lab in t[:2]}
+    outside = set()
     for m in a.mentions:
         if m.is_pronoun or (m.kind == "weak" and id(m) not in used_weak):
             continue
@@ -959,20 +1248,30 @@ def _context_and_relations(a: Analysis, target: str, warnings: list[str]) -> tup
         context.setdefault(k, [])
         if m.raw not in context[k]:
             context[k].append(m.raw)
+        if not in_scope(a.negations, m.start):
+            outside.add(k)
         if m.kind == "weak":
             warnings.append(f"kept '{m.raw}' (not in the lexicon) because a relation names it")
+    negated_context = split_denied_context(context, stated, {lab for k in denied for lab in triples[k][:2]},
+                                           target, keep=outside)
 
     relations: list[Relation] = []
     seen = RelationSet()
-    for ref, tgt, rtype in triples:
-        if ref not in context or tgt not in context:
+    for k, (ref, tgt, rtype) in enumerate(triples):
+        if k in denied or ref not in context or tgt not in context:
             continue
         verdict = seen.add(ref, tgt, rtype)
         if verdict == "contradiction":
             warnings.append(f"dropped contradictory relation ({ref}, {tgt}, {rtype})")
         elif verdict == "added":
             relations.append(Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)))
-    return context, relations[:32]
+    known = context.keys() | negated_context.keys()
+    kept, dropped = fold_denied([t for k, t in enumerate(triples) if k in denied and t[0] in known and t[1] in known],
+                                [(r.ref, r.tgt, r.rtype.value) for r in relations])
+    warnings += [f"dropped denied relation ({ref}, {tgt}, {rtype}): the text also states it"
+                 for ref, tgt, rtype in dropped]
+    negated = [Relation(ref=ref, tgt=tgt, rtype=RelationType(rtype)) for ref, tgt, rtype in kept]
+    return Extrinsic(context, relations[:32], negated[:16], negated_context)
 
 
 def words_lower(a: Analysis, k: int) -> str:
