@@ -3,12 +3,14 @@
 Each detection's mask is back-projected into a 3D point cloud (an :class:`Observation`) and associated
 with the instances of its category in two passes:
 
-1. proximity: merge when the ground-plane centres are within ``merge_center_m`` (0.26 m);
+1. proximity: merge when the ground-plane centres are within ``merge_center_m`` (0.26 m) and the height
+   ranges meet (an addition: stacked objects share a ground-plane centre);
 2. voxel overlap: otherwise merge when ``|A & B| / min(|A|, |B|) > merge_overlap`` (0.45) on
    ``instance_voxel_m`` (0.05 m) voxels, with at most ``overlap_max_points`` (5,000) sampled voxels each;
 3. footprint (an addition to the paper, ``merge_footprint``): otherwise merge when the ground-plane boxes
    overlap by the same ratio. Views of two different faces of one object (the front and the side of a
    table) share almost no surface voxel, so passes 1-2 alone split big objects into several instances;
+   again only when the height ranges meet;
 4. else a new instance.
 
 No pass merges two things detected in the same frame: the detector already told them apart.
@@ -236,18 +238,23 @@ class InstanceStore:
         An instance detected in one of ``seen_steps`` (the frames the cloud was detected in) is never a
         match: two detections of one frame are two objects, whatever their boxes and centres say (a row
         of kitchen cabinets, seen side by side, must not fuse into one long cabinet)."""
+        pad = 2 * self.voxel_m  # robust boxes are a little tighter than the clouds
         cands = [ins for ins in self.instances.values() if ins.category == category and ins.id != exclude
                  and not (seen_steps and ins.seen_steps & seen_steps)]
         if not cands:
             return None
-        centres = np.array([ins.center[:2] for ins in cands])
-        dist = np.hypot(*(centres - center[:2]).T)
-        k = int(np.argmin(dist))
-        if dist[k] < self.merge_center_m:
-            return cands[k].id, "proximity"
+        # Ground-plane proximity and footprint overlap cannot tell stacked objects apart (a wall cabinet
+        # over a base cabinet): those two passes also need the height ranges to meet.
+        stacked = {ins.id for ins in cands if min(hi[2], ins.hi[2]) - max(lo[2], ins.lo[2]) <= -pad}
+        near = [ins for ins in cands if ins.id not in stacked]
+        if near:
+            centres = np.array([ins.center[:2] for ins in near])
+            dist = np.hypot(*(centres - center[:2]).T)
+            k = int(np.argmin(dist))
+            if dist[k] < self.merge_center_m:
+                return near[k].id, "proximity"
         best, best_id = self.merge_overlap, None
         best_fp, best_fp_id = self.merge_overlap, None
-        pad = 2 * self.voxel_m  # robust boxes are a little tighter than the clouds
         for ins in cands:
             # Disjoint boxes share no voxel: skip the set intersection.
             if np.any(ins.lo - pad > hi) or np.any(lo - pad > ins.hi):
@@ -255,7 +262,7 @@ class InstanceStore:
             s = overlap(voxels, ins.voxels, self.overlap_max_points)
             if s > best:
                 best, best_id = s, ins.id
-            if self.merge_footprint:
+            if self.merge_footprint and ins.id not in stacked:
                 f = footprint_overlap(lo, hi, ins.lo, ins.hi, self.voxel_m)
                 if f > best_fp:
                     best_fp, best_fp_id = f, ins.id

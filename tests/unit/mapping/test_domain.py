@@ -111,6 +111,17 @@ def test_two_detections_of_one_frame_never_fuse():
     assert again[1] != "new" and len(m.landmarks) == 2     # a later view still merges with one of them
 
 
+def test_stacked_objects_do_not_merge_by_footprint():
+    """A wall cabinet 0.6 m above a base cabinet: same footprint, different objects (seen in different
+    frames, so only the geometry can tell)."""
+    m = InstanceMap()
+    base = m.integrate(_obs("kitchen cabinet", (1.0, 1.0, 0.45), size=(0.6, 0.5, 0.9), step=1))
+    wall = m.integrate(_obs("kitchen cabinet", (1.0, 1.0, 1.8), size=(0.6, 0.35, 0.7), step=2, seed=1))
+    assert wall[1] == "new" and wall[0] != base[0] and len(m.landmarks) == 2
+    side = m.integrate(_obs("kitchen cabinet", (1.0, 1.2, 0.45), size=(0.6, 0.1, 0.9), step=3, seed=2))
+    assert side[0] == base[0]                              # a thin face of the base one still merges
+
+
 def test_overlap_subsampling_is_consistent():
     rng = np.random.default_rng(1)
     a = pack_voxels(rng.random((40000, 3)) * 3, 0.05)
