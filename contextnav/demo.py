@@ -34,6 +34,8 @@ def run_demo(sim_url: str, planner_url: str, zenoh_endpoint: str, out_dir: str |
              f"- outcome **{row['outcome']}**, success {row['success']}, SPL {row['spl']:.3f}, "
              f"{row['steps']} steps in {time.monotonic() - t0:.0f} s",
              f"- planner: {row.get('planner_state')} ({row.get('planner_reason')})",
+             *([f"- why it failed (from the simulator's truth, `bench/attribution.py`): **{row['cause']}**: "
+                f"{row.get('cause_detail', '')}"] if row.get("cause") else []),
              "- perception backend: the perception service's (default `sim`: simulator ground truth with noise)", ""]
     picture = _trajectory_png(sim_url, row, out)
     if picture is not None:
