@@ -571,6 +571,9 @@ class EpisodeResult(Message):
 class TruthObject(Message):
     instance_id: int = Field(ge=1)
     category: Name
+    names: list[Annotated[str, Field(max_length=64)]] = Field(default_factory=list, max_length=16, description=(
+        "Other words the simulator's vocabulary uses for this category (its synonyms): what a perfect "
+        "open-vocabulary detector would also answer to"))
     color: str = Field(max_length=64)
     shape: str | None = None
     center_m: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]

@@ -39,6 +39,9 @@ class Settings(ServiceSettings):
 
     # ---- sim backend -------------------------------------------------------------------------
     sim_miss_rate: float = Field(default=0.0, ge=0, le=1, description="Probability a visible match is missed")
+    sim_use_names: bool = Field(default=True, description=(
+        "Match prompts against every name the simulator gives an object (its category and synonyms), as a "
+        "perfect open-vocabulary detector would; off: the category word alone, by embedding similarity"))
     sim_confusion_rate: float = Field(default=0.0, ge=0, le=1,
                                       description="Probability a similar, non-prompt object is reported as a prompt")
     sim_confusion_min_similarity: float = Field(default=0.5, ge=0, le=1,

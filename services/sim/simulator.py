@@ -24,6 +24,7 @@ from services.sim.motion import AgentPose
 from services.sim.motion import step as motion_step
 from services.sim.render import CameraSpec, RenderedFrame, Renderer
 from services.sim.furnish import SceneObject
+from services.sim.objects import SYNONYMS
 from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
 
 
@@ -103,7 +104,8 @@ class RobotSession:
 
 def truth_object(o: SceneObject) -> TruthObject:
     """A scene object as the simulator's ground-truth record."""
-    return TruthObject(instance_id=o.id, category=o.category, color=o.color_name, shape=o.shape,
+    return TruthObject(instance_id=o.id, category=o.category, names=list(SYNONYMS.get(o.category, ())),
+                       color=o.color_name, shape=o.shape,
                        center_m=[round(v, 4) for v in o.center], size_m=[round(v, 4) for v in o.size],
                        room_id=o.room_id)
 

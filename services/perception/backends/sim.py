@@ -101,6 +101,16 @@ class SimBackend(PerceptionBackend):
             self._assign_cache[key] = got
         return got
 
+    def _match_object(self, prompts: tuple[str, ...], obj: TruthObject
+                      ) -> tuple[tuple[str, float] | None, tuple[str, float]]:
+        """:meth:`_match` over the object's category and, with ``sim_use_names``, its other names: the
+        strongest assignment and the nearest prompt over all of them."""
+        names = [obj.category] + (list(obj.names) if self.s.sim_use_names else [])
+        got = [self._match(prompts, n) for n in names]
+        assigned = [a for a, _ in got if a is not None]
+        best = max(assigned, key=lambda a: a[1]) if assigned else None
+        return best, max((n for _, n in got), key=lambda n: n[1])
+
     @staticmethod
     def _areas(ids: np.ndarray, wanted: list[int]) -> dict[int, int]:
         top = int(ids.max()) if ids.size else 0
@@ -129,7 +139,7 @@ class SimBackend(PerceptionBackend):
             obj = objects[oid]
             if areas[oid] < self.s.sim_min_area_px:
                 continue
-            assigned, nearest = self._match(goal.prompts, obj.category)
+            assigned, nearest = self._match_object(goal.prompts, obj)
             if assigned is not None:
                 if seeded_uniform(self.s.sim_seed, frame.episode_id, frame.step, oid, "miss") < self.s.sim_miss_rate:
                     continue
@@ -206,7 +216,8 @@ class SimBackend(PerceptionBackend):
         obj = objects.get(oid)
         if obj is None:
             return Confirmation(0.05, "sim", [f"instance {oid} under the mask is not in this frame's truth"])
-        strength = float(self.matcher.scores([category], [obj.category])[0, 0])
+        names = [obj.category] + (list(obj.names) if self.s.sim_use_names else [])
+        strength = float(self.matcher.scores([category], names).max())
         return Confirmation(0.95 if strength >= self.s.category_match_threshold else 0.05, "sim")
 
     def attribute(self, frame: FrameInput, mask: np.ndarray, question: str, atype: AttributeType | None,

@@ -156,3 +156,17 @@ def test_category_confirmation_and_box_segmentation(sim_backend):
     assert be.confirm(f, scene.ids == 1, "bed").probability <= 0.1
     m = be.segment_box(f, [40.0, 40.0, 310.0, 310.0])
     assert set(np.unique(scene.ids[m])) == {1}
+
+
+def test_an_object_answers_to_every_name_the_simulator_gives_it(sim_backend):
+    """A perfect detector knows a sideboard when it sees a dresser; text similarity alone does not
+    (MiniLM puts 'sideboard' at 0.29 of 'dresser', below the 0.7 match threshold)."""
+    scene = make_scene([("dresser", "white", (100, 200, 300, 380)), ("lamp", "red", (400, 100, 460, 200))])
+    scene.objects[0] = scene.objects[0].model_copy(update={"names": ["sideboard", "chest of drawers"]})
+    goal = _spec("sideboard", ["lamp"])
+    got = {c.label for c in sim_backend().perceive([(_frame(scene), goal)])[0].candidates}
+    assert got == {"sideboard", "lamp"}
+    got = {c.label for c in sim_backend(sim_use_names=False).perceive([(_frame(scene), goal)])[0].candidates}
+    assert got == {"lamp"}
+    box = sim_backend().confirm(_frame(scene), scene.ids == 1, "sideboard")
+    assert box.probability >= 0.9
