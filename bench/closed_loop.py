@@ -364,7 +364,8 @@ class EpisodeRunner:
                 "rejections": len(planner.get("rejections") or []), "vqa_calls": planner.get("vqa_calls", 0),
                 "degraded_spells": spells, "degraded_s": round(degraded_s, 3),
                 "degraded_services": sorted(missing_seen), "frames_resent": resent,
-                "map_restarts": planner.get("map_restarts", 0)}
+                "map_restarts": planner.get("map_restarts", 0),
+                **({} if result.get("success") else {"exploration": (planner.get("exploration") or [])[-12:]})}
 
     def _attribute(self, episode_id: str, result: dict[str, Any], planner: dict[str, Any]) -> dict[str, Any]:
         """The failure cause from the simulator's truth and the planner's record (bench.attribution)."""

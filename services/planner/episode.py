@@ -34,6 +34,7 @@ class EpisodeConfig:
     stop_slack_m: float = 0.15         # stop once this close to the best reachable stop cell
     stop_max_m: float = 1.5            # a stop cell farther than this from the centre is a waypoint, not a stop
     frontier_snap_m: float = 0.8       # a frontier is reachable if a reachable cell is this close
+    frontier_peek_m: float = 1.6       # ... else a reachable cell this close is a place to look at it from
     approach_stall_steps: int = 40     # stop at a verified target after this many steps without progress
     approach_stall_stop_m: float = 0.6  # ... if it is at most this far (travel) from the stop cell, in its room
 
@@ -149,7 +150,11 @@ class EpisodeRunner:
             return Decision(recover, EpisodeState.EXPLORING, "stuck recovery")
 
         def reach(fx: float, fy: float) -> tuple[float, tuple[float, float] | None]:
-            near = field_.nearest_reachable(fx, fy, self.cfg.frontier_snap_m)
+            # A frontier seen through a doorway lies in a thin cone of known floor that the inflated
+            # grid does not reach; from the doorway's side it can still be looked into, which grows the
+            # map there. If that does not clear it, the explorer's tries give it up as before.
+            near = field_.nearest_reachable(fx, fy, self.cfg.frontier_snap_m) or \
+                field_.nearest_reachable(fx, fy, self.cfg.frontier_peek_m)
             if near is None:
                 return math.inf, None
             return near[2], (near[0], near[1])

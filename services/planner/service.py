@@ -146,6 +146,8 @@ class GoalPublic(BaseModel):
     candidates: list[dict[str, Any]] = Field(default_factory=list, description=(
         "Every instance of the target's category seen: id, centre, state (unconfirmed, pending, rejected, "
         "accepted), reason, and the checks' verdicts step by step"))
+    exploration: list[str] = Field(default_factory=list, description=(
+        "The explorer's latest notes: frontiers given up on and why, blacklist clearings, room overrides"))
     options: PlannerOptions
     parsed: ParsedGoal | None = None
     text: str | None = None
@@ -261,6 +263,7 @@ class GoalRecord:
                           candidate_id=self.candidate.id if self.candidate else None, candidate=cand,
                           rejections=[RejectionPublic(**r.model_dump()) for r in self.rejections],
                           candidates=self.runner.verifier.candidate_log() if self.runner else [],
+                          exploration=list(self.runner.explorer.log[-40:]) if self.runner else [],
                           options=self.options, parsed=self.parsed, text=self.text, created_s=self.created_s,
                           updated_s=self.updated_s,
                           vqa_calls=self.runner.vqa_calls if self.runner else 0,

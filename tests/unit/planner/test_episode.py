@@ -144,3 +144,18 @@ def test_blocked_marks_are_dropped_when_they_wall_off_the_last_frontier() -> Non
     d = r.decide(ms(0, 1.0, 2.0, 0.0, [], fr), a)
     assert "exploration exhausted" not in d.reason and d.state is m.EpisodeState.EXPLORING
     assert r.stuck.blocked_xy == []
+
+
+def test_a_frontier_beyond_the_reachable_floor_is_looked_at_from_its_edge() -> None:
+    """A frontier seen through a doorway sits in a thin cone of known floor the inflated grid cannot
+    reach: 1.2 m past the last reachable cell, it is still worth driving to the edge and looking."""
+    cfg = EpisodeConfig(exploration=ExplorationConfig(initial_turns=0))
+    r = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    a = arrays()
+    a["navigable"][:, 60:] = 0                          # known floor ends at x = 3.0 m
+    fr = [m.Frontier(id=0, x_m=4.2, y_m=2.0, size_cells=10, value=0.5, room_id=0)]
+    d = r.decide(ms(0, 1.0, 2.0, 0.0, [], fr), a)
+    assert "frontier at (4.20, 2.00)" in d.reason and not r.explorer.blacklist
+    far = [m.Frontier(id=0, x_m=5.5, y_m=2.0, size_cells=10, value=0.5, room_id=0)]   # 2.5 m: beyond reach
+    r2 = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    assert "exploration exhausted" in r2.decide(ms(0, 1.0, 2.0, 0.0, [], far), a).reason
