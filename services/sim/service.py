@@ -243,7 +243,8 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        sim = Simulator(eps, camera_of(settings), settings.view_radius_m, settings.render_threads)
+        sim = Simulator(eps, camera_of(settings), settings.view_radius_m, settings.render_threads,
+                        renderer=settings.renderer)
         bus = open_service_bus(state, SERVICE, settings.robot, bus_settings)
         svc = SimService(sim, bus, settings)
         holder["svc"] = svc

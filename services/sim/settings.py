@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Literal
+import os
+from typing import Literal, get_args
 
 from pydantic import Field, model_validator
 
 from services.common.settings import ServiceSettings, service_config
+
+RendererChoice = Literal["auto", "raster", "raycast"]
+RENDERER_ENV = "CNAV_SIM_RENDERER"
+
+
+def renderer_from_env() -> RendererChoice:
+    """The renderer ``CNAV_SIM_RENDERER`` asks for (default ``auto``), for callers without a Settings
+    object (the CLI's one-off renders, benchmarks); ValueError for an unknown name."""
+    value = os.environ.get(RENDERER_ENV) or "auto"
+    if value not in get_args(RendererChoice):
+        raise ValueError(f"{RENDERER_ENV}={value!r}: expected one of {', '.join(get_args(RendererChoice))}")
+    return value  # type: ignore[return-value]
 
 
 class Settings(ServiceSettings):
@@ -26,7 +39,12 @@ class Settings(ServiceSettings):
     depth_max_m: float = Field(default=5.0, gt=0.0)
     view_radius_m: float = Field(default=1.0, gt=0.0, le=3.0,
                                  description="An object's view region: navigable cells within this of its footprint")
-    render_threads: int = Field(default=0, ge=0, le=64, description="Ray-casting threads (0 = all cores)")
+    renderer: RendererChoice = Field(default="auto", description="raster: OpenGL through EGL (Mesa's llvmpipe "
+                                     "without a GPU); raycast: open3d ray casting; auto: raster, else raycast "
+                                     "with a warning saying why")
+    render_threads: int = Field(default=0, ge=0, le=64, description="Threads building the ray caster's "
+                                "acceleration structure (0 = all cores); the rasteriser's are Mesa's "
+                                "LP_NUM_THREADS")
     rgb_encoding: Literal["raw", "zlib", "png", "jpeg"] = "raw"
     depth_encoding: Literal["raw", "zlib", "png"] = "zlib"
     truth_encoding: Literal["raw", "zlib"] = "zlib"

@@ -24,6 +24,7 @@ from services.sim.motion import AgentPose
 from services.sim.motion import step as motion_step
 from services.sim.render import CameraSpec, RenderedFrame, Renderer
 from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
+from services.sim.settings import RendererChoice
 
 
 class EpisodeNotRunnable(ValueError):
@@ -76,10 +77,12 @@ class Simulator:
     """Episodes, scene/renderer caches and robot sessions, behind one lock."""
 
     def __init__(self, episodes: list[Episode], camera: CameraSpec | None = None, view_radius_m: float = VIEW_RADIUS_M,
-                 render_threads: int = 0, cache_scenes: int = 4):
+                 render_threads: int = 0, cache_scenes: int = 4, renderer: RendererChoice | None = None):
+        """``renderer``: auto | raster | raycast (None: ``CNAV_SIM_RENDERER``), see :mod:`services.sim.render`."""
         self.camera = camera or CameraSpec()
         self.view_radius_m = view_radius_m
         self.render_threads = render_threads
+        self.renderer = renderer
         self.episodes: dict[str, Episode] = {}
         for e in episodes:
             if e.episode_id in self.episodes:
@@ -98,7 +101,7 @@ class Simulator:
             self._renderers.move_to_end(seed)
             return self._renderers[seed]
         scene = build_scene(seed, None, self.view_radius_m)
-        pair = (scene, Renderer(scene.mesh, self.camera, self.render_threads))
+        pair = (scene, Renderer(scene.mesh, self.camera, self.render_threads, self.renderer))
         self._renderers[seed] = pair
         while len(self._renderers) > self._cache_scenes:
             self._renderers.popitem(last=False)

@@ -1,0 +1,161 @@
+"""Hits by rasterisation: OpenGL 3.3+ through moderngl on a headless EGL context.
+
+On a machine without a GPU, Mesa's llvmpipe (a multi-threaded software rasteriser) runs it; with a GPU
+and its EGL driver, the GPU does. One draw call writes, per pixel, ``gl_PrimitiveID + 1`` into an
+integer target and the interpolated camera-frame depth into a float target; both are read back.
+
+Why it matches the ray caster: the projection puts pixel ``u``'s centre (window ``u + 0.5``) on the ray
+through ``(u - cx) / fx``, exactly the reference's ray, and the depth written is the perspective-correct
+interpolation of camera z, which is linear on a triangle, so it is exact up to float rounding. Pixels
+on triangle edges may go to the other triangle (the two tie-break rules differ); nothing else differs.
+The near plane (:data:`NEAR_M`) is far inside the agent's radius, and the far plane lies beyond the
+mesh's bounding box, so clipping removes nothing the ray caster would see.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from services.common.geometry import Intrinsics
+from services.sim.mesh import TriMesh
+from services.sim.renderers.base import RendererUnavailable
+
+NEAR_M = 0.02  # near clipping plane; the agent (radius 0.18 m) never gets a camera this close to a surface
+GL_VERSION = 330  # gl_PrimitiveID in fragment shaders, integer render targets
+
+_VERTEX = """
+#version 330
+uniform mat4 cam_from_world;
+uniform mat4 clip_from_cam;
+in vec3 in_pos;
+out float v_z;
+void main() {
+    vec4 p = cam_from_world * vec4(in_pos, 1.0);
+    v_z = p.z;
+    gl_Position = clip_from_cam * p;
+}
+"""
+_FRAGMENT = """
+#version 330
+in float v_z;
+layout(location = 0) out int out_hit;
+layout(location = 1) out float out_z;
+void main() {
+    out_hit = gl_PrimitiveID + 1;
+    out_z = v_z;
+}
+"""
+
+
+def egl_context() -> Any:
+    """A headless moderngl context on EGL (Mesa's llvmpipe where there is no GPU)."""
+    import moderngl
+
+    return moderngl.create_context(standalone=True, backend="egl", require=GL_VERSION)
+
+
+def clip_from_cam(intr: Intrinsics, near_m: float, far_m: float) -> np.ndarray:
+    """4x4 projection of OpenCV camera coordinates to GL clip space, with window ``x = fx X / Z + cx + 0.5``
+    and window ``y = fy Y / Z + cy + 0.5``: image row ``v`` is framebuffer row ``v``, so the read-back
+    needs no flip (the mirrored winding does not matter: nothing is culled)."""
+    w, h = intr.width_px, intr.height_px
+    P = np.zeros((4, 4))
+    P[0, 0], P[0, 2] = 2.0 * intr.fx_px / w, 2.0 * (intr.cx_px + 0.5) / w - 1.0
+    P[1, 1], P[1, 2] = 2.0 * intr.fy_px / h, 2.0 * (intr.cy_px + 0.5) / h - 1.0
+    P[2, 2], P[2, 3] = (far_m + near_m) / (far_m - near_m), -2.0 * far_m * near_m / (far_m - near_m)
+    P[3, 2] = 1.0
+    return P
+
+
+def _mat4(M: np.ndarray) -> bytes:
+    """A 4x4 matrix in GLSL's column-major layout."""
+    return np.ascontiguousarray(np.asarray(M, dtype=np.float32).T).tobytes()
+
+
+def _release(ctx: Any, objects: list[Any]) -> None:
+    """Free the GL objects, then the context (a finaliser: holds no reference to the backend)."""
+    try:
+        with ctx:
+            for o in objects:
+                o.release()
+        ctx.release()
+    except Exception:  # noqa: BLE001 - at interpreter exit the GL library may already be gone
+        pass
+
+
+class RasterHits:
+    """OpenGL rasterisation of one mesh; not thread-safe (the caller serialises). The context is made
+    current only for the duration of a call, so any thread may make the calls."""
+
+    name = "raster"
+
+    def __init__(self, mesh: TriMesh, intr: Intrinsics, context: Callable[[], Any] = egl_context,
+                 platform: str = "EGL"):
+        """``context`` makes the moderngl context, ``platform`` names it (default: EGL). Raises
+        :class:`RendererUnavailable` when OpenGL cannot start here."""
+        try:
+            self._ctx = context()
+        except Exception as e:  # ImportError, a missing libEGL, no EGL device, GL older than 3.3, ...
+            raise RendererUnavailable(f"no OpenGL {GL_VERSION // 100}.{GL_VERSION % 100 // 10} context: "
+                                      f"{type(e).__name__}: {e}") from e
+        self._shape = (intr.height_px, intr.width_px)
+        self._hit = np.zeros(self._shape, np.int32)
+        self._z = np.zeros(self._shape, np.float32)
+        objects: list[Any] = []
+        self._finalizer = weakref.finalize(self, _release, self._ctx, objects)
+        try:
+            with self._ctx:
+                self._build(mesh, intr, objects)
+                info = self._ctx.info  # readable only while the context is current
+        except Exception as e:
+            self.close()
+            raise RendererUnavailable(f"OpenGL set-up failed: {type(e).__name__}: {e}") from e
+        self.description = f"OpenGL {info['GL_VERSION']} through {platform}, {info['GL_RENDERER']}"
+
+    def _build(self, mesh: TriMesh, intr: Intrinsics, objects: list[Any]) -> None:
+        import moderngl
+
+        ctx = self._ctx
+        prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        vbo = ctx.buffer(np.ascontiguousarray(mesh.vertices, dtype="f4").tobytes())
+        ibo = ctx.buffer(np.ascontiguousarray(mesh.triangles, dtype="i4").tobytes())
+        vao = ctx.vertex_array(prog, [(vbo, "3f", "in_pos")], index_buffer=ibo, index_element_size=4)
+        size = (intr.width_px, intr.height_px)
+        hit_tex, z_tex = ctx.texture(size, 1, dtype="i4"), ctx.texture(size, 1, dtype="f4")
+        depth = ctx.depth_renderbuffer(size)
+        fbo = ctx.framebuffer([hit_tex, z_tex], depth)
+        objects += [fbo, depth, z_tex, hit_tex, vao, ibo, vbo, prog]
+        lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+        # The camera is inside the bounding box, so nothing is farther than its diagonal.
+        far_m = float(np.linalg.norm(hi - lo)) + 1.0
+        prog["clip_from_cam"].write(_mat4(clip_from_cam(intr, NEAR_M, far_m)))
+        self._prog, self._vao, self._fbo = prog, vao, fbo
+        self._mode = moderngl.TRIANGLES
+        ctx.enable(moderngl.DEPTH_TEST)
+        fbo.use()
+        # The first draw compiles the shaders (llvmpipe JIT); do it now so frame timings are steady.
+        self.hits(np.eye(4), _current=True)
+        if ctx.error != "GL_NO_ERROR":
+            raise RuntimeError(ctx.error)
+
+    def hits(self, T_world_cam: np.ndarray, _current: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        if _current:
+            return self._draw(T_world_cam)
+        with self._ctx:
+            return self._draw(T_world_cam)
+
+    def _draw(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self._prog["cam_from_world"].write(_mat4(np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))))
+        self._fbo.use()
+        self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self._vao.render(self._mode)
+        self._fbo.read_into(self._hit, components=1, attachment=0, dtype="i4")
+        self._fbo.read_into(self._z, components=1, attachment=1, dtype="f4")
+        return self._hit, self._z
+
+    def close(self) -> None:
+        self._finalizer()
