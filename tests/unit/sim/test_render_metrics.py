@@ -24,10 +24,17 @@ def episodes():
     return generate("coin-seen", 4, seed=21).episodes
 
 
-def test_frames_are_deterministic_and_well_formed() -> None:
+@pytest.fixture(params=["raster", "raycast"])
+def backend(request) -> str:
+    if request.param == "raster":
+        request.getfixturevalue("require_raster")
+    return request.param
+
+
+def test_frames_are_deterministic_and_well_formed(backend) -> None:
     s = build_scene(2)
-    a = Renderer(s.mesh, SMALL).render(3.0, 3.0, 0.4)
-    b = Renderer(s.mesh, SMALL).render(3.0, 3.0, 0.4)
+    a = Renderer(s.mesh, SMALL, backend=backend).render(3.0, 3.0, 0.4)
+    b = Renderer(s.mesh, SMALL, backend=backend).render(3.0, 3.0, 0.4)
     assert a.rgb.tobytes() == b.rgb.tobytes() and a.depth_m.tobytes() == b.depth_m.tobytes()
     assert a.instance_ids.tobytes() == b.instance_ids.tobytes()
     assert a.rgb.shape == (120, 160, 3) and a.rgb.dtype == np.uint8
@@ -36,12 +43,13 @@ def test_frames_are_deterministic_and_well_formed() -> None:
     assert valid.min() >= 0.5 and valid.max() <= 5.0
 
 
-def test_depth_and_ids_match_known_geometry() -> None:
+def test_depth_and_ids_match_known_geometry(backend) -> None:
     mb = MeshBuilder()
     mb.box((3.0, -5.0, 0.0), (3.1, 5.0, 2.5), (200, 200, 200), 0)      # a wall 3 m ahead
     mb.box((1.5, -0.2, 0.0), (1.9, 0.2, 0.5), (200, 30, 30), 7)        # a low red box 1.5 m ahead
     mb.box((-1.0, -5.0, -0.05), (3.0, 5.0, 0.0), (120, 90, 60), 0)     # floor
-    r = Renderer(mb.build(), SMALL)
+    r = Renderer(mb.build(), SMALL, backend=backend)
+    assert r.backend == backend
     f = r.render(0.0, 0.0, 0.0)
     intr = r.camera.intrinsics
     # The optical axis (camera height 0.88 m) passes above the box and meets the wall at 3.0 m.
