@@ -94,12 +94,14 @@ class Renderer:
     """Renders one scene's mesh for a camera; thread-safe (one frame at a time)."""
 
     def __init__(self, mesh: TriMesh, camera: CameraSpec | None = None, threads: int = 0,
-                 backend: RendererChoice | None = None):
+                 backend: RendererChoice | HitRenderer | None = None):
         """``threads``: ray-casting set-up threads (0 = all cores); ``backend``: auto | raster | raycast,
-        None = ``CNAV_SIM_RENDERER``."""
+        None = ``CNAV_SIM_RENDERER``, or a backend built for this mesh and camera (benchmarks)."""
         self.camera = camera or CameraSpec()
         self._lock = threading.Lock()
-        self._backend = open_backend(mesh, self.camera, threads, backend)
+        if backend is None or isinstance(backend, str):
+            backend = open_backend(mesh, self.camera, threads, backend)
+        self._backend: HitRenderer = backend
         self._shading = FlatShading(mesh)
         self.frames = 0
 

@@ -133,18 +133,33 @@ class RasterHits:
         # The camera is inside the bounding box, so nothing is farther than its diagonal.
         far_m = float(np.linalg.norm(hi - lo)) + 1.0
         prog["clip_from_cam"].write(_mat4(clip_from_cam(intr, NEAR_M, far_m)))
-        self._prog, self._vao, self._fbo = prog, vao, fbo
+        self._prog, self._fbo = prog, fbo
         self._mode = moderngl.TRIANGLES
         ctx.enable(moderngl.DEPTH_TEST)
-        fbo.use()
-        # The first draw compiles the shaders (llvmpipe JIT); do it now so frame timings are steady.
-        self.hits(np.eye(4), _current=True)
+        self._self_check(intr)
+        self._vao = vao
+        # The first draw of the scene compiles its state (llvmpipe JIT): now, so frame timings are steady.
+        self._draw(np.eye(4))
         if ctx.error != "GL_NO_ERROR":
             raise RuntimeError(ctx.error)
 
-    def hits(self, T_world_cam: np.ndarray, _current: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        if _current:
-            return self._draw(T_world_cam)
+    def _self_check(self, intr: Intrinsics) -> None:
+        """A triangle 1 m in front of the camera must cover the centre pixel with hit 1 and depth 1 m.
+        Some drivers accept the set-up and draw nothing (Mesa's softpipe with these render targets)."""
+        tri = np.array([[-50.0, -50.0, 1.0], [50.0, -50.0, 1.0], [0.0, 50.0, 1.0]], dtype="f4")
+        vbo = self._ctx.buffer(tri.tobytes())
+        self._vao = self._ctx.vertex_array(self._prog, [(vbo, "3f", "in_pos")])
+        try:
+            hit, z_m = self._draw(np.eye(4))  # camera frame = world frame
+            v, u = intr.height_px // 2, intr.width_px // 2
+            if hit[v, u] != 1 or abs(float(z_m[v, u]) - 1.0) > 1e-4:
+                raise RuntimeError(f"self-check drew hit {hit[v, u]} at depth {z_m[v, u]:.4f} m "
+                                   "where a triangle at 1 m should be (hit 1): this driver renders nothing usable")
+        finally:
+            self._vao.release()
+            vbo.release()
+
+    def hits(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         with self._ctx:
             return self._draw(T_world_cam)
 

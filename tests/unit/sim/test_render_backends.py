@@ -165,3 +165,20 @@ def test_raster_renders_from_any_thread(require_raster) -> None:
     t.join()
     assert np.array_equal(got[0], want)
     assert not np.array_equal(r.render(3.0, 3.0, -2.0).instance_ids, want)
+
+
+def test_a_driver_that_draws_nothing_falls_back(require_raster) -> None:
+    """Mesa's softpipe starts a GL 3.3 context but leaves these render targets empty: the start-up
+    self-check catches it. Mesa reads GALLIUM_DRIVER once per process, hence a child process."""
+    import os
+    import subprocess
+
+    code = ("import logging; logging.basicConfig(level=logging.INFO, format='%(levelname)s %(message)s')\n"
+            "from services.sim.render import Renderer, CameraSpec\n"
+            "from services.sim.scene import build_scene\n"
+            "print('backend', Renderer(build_scene(2).mesh, CameraSpec(width_px=64, height_px=48)).backend)\n")
+    env = {**os.environ, "GALLIUM_DRIVER": "softpipe", "CNAV_SIM_RENDERER": "auto"}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "backend raycast" in p.stdout
+    assert "WARNING sim renderer: raycast" in p.stderr and "self-check" in p.stderr
