@@ -7,8 +7,12 @@ a fresh process also keeps one option's idle threads from slowing the next. The 
 * ``raycast``: open3d ``RaycastingScene`` (what the simulator falls back to), all cores and one core;
 * ``embreex``: Embree 4 through the ``embreex`` package, if installed (one ray at a time in C, one thread);
 * ``raster``: OpenGL through EGL with Mesa's llvmpipe (what the simulator uses), all cores and one core;
-* ``raster softpipe``: the same through Mesa's softpipe (its reference rasteriser, no JIT);
-* ``raster OSMesa``: the same GL code on an OSMesa context (Mesa's off-screen library, ``libosmesa6``).
+* ``raster softpipe``: the same through Mesa's softpipe (no JIT), which draws nothing into these targets
+  and so fails the start-up self-check;
+* ``raster OSMesa``: the same GL code on an OSMesa context (Mesa's off-screen library, ``libosmesa6``);
+* ``wgpu``: WebGPU through ``wgpu``, if installed (Vulkan; Mesa's lavapipe without a GPU).
+
+The options the simulator does not ship live in :mod:`bench.sim_backends`.
 
 Per option: start-up seconds (scene structures, GL context, shader compile), median and p95 wall ms per
 frame, median CPU ms per frame (all of the process's threads), frames/s, and agreement with the first
@@ -18,8 +22,6 @@ row (``raycast``) on every 25th frame: instance ids equal, and depth within 1 mm
 from __future__ import annotations
 
 import argparse
-import ctypes
-import ctypes.util
 import json
 import os
 import subprocess
@@ -37,7 +39,7 @@ SAMPLE_EVERY = 25
 @dataclass(frozen=True)
 class Variant:
     name: str
-    build: str  # raycast | raster | osmesa | embreex
+    build: str  # raycast | raster | osmesa | embreex | wgpu
     cores: int | None = None  # pin the process to this many cores
     env: dict[str, str] = field(default_factory=dict)
 
@@ -50,83 +52,8 @@ VARIANTS = [
     Variant("raster (OpenGL, EGL, llvmpipe), 1 core", "raster", cores=1, env={"LP_NUM_THREADS": "1"}),
     Variant("raster (OpenGL, EGL, softpipe)", "raster", env={"GALLIUM_DRIVER": "softpipe"}),
     Variant("raster (OpenGL, OSMesa, llvmpipe)", "osmesa"),
+    Variant("raster (WebGPU, wgpu, Vulkan)", "wgpu"),
 ]
-
-
-# ---- option-specific backends (benchmark only: the simulator uses EGL or open3d) ----------------------
-
-class _OSMesaLoader:
-    """A moderngl context loader on an OSMesa context (core profile 3.3, drawing into a 1x1 buffer:
-    the benchmark renders into its own framebuffer objects)."""
-
-    _ATTRS = [0x22, 0x1908, 0x30, 24, 0x33, 0x34, 0x36, 3, 0x37, 3, 0]  # format RGBA, depth 24, core 3.3
-
-    def __init__(self) -> None:
-        name = ctypes.util.find_library("OSMesa")
-        if not name:
-            raise OSError("libOSMesa not found (Debian: libosmesa6)")
-        lib = self._lib = ctypes.CDLL(name)
-        lib.OSMesaCreateContextAttribs.restype = ctypes.c_void_p
-        lib.OSMesaCreateContextAttribs.argtypes = [ctypes.POINTER(ctypes.c_int), ctypes.c_void_p]
-        lib.OSMesaMakeCurrent.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int,
-                                          ctypes.c_int]
-        lib.OSMesaGetProcAddress.restype = ctypes.c_void_p
-        lib.OSMesaGetProcAddress.argtypes = [ctypes.c_char_p]
-        lib.OSMesaDestroyContext.argtypes = [ctypes.c_void_p]
-        self._ctx = lib.OSMesaCreateContextAttribs((ctypes.c_int * len(self._ATTRS))(*self._ATTRS), None)
-        if not self._ctx:
-            raise OSError("OSMesaCreateContextAttribs failed")
-        self._buf = (ctypes.c_ubyte * 4)()
-
-    def load_opengl_function(self, name: str) -> int:
-        return self._lib.OSMesaGetProcAddress(name.encode()) or 0
-
-    def __enter__(self) -> None:
-        self._lib.OSMesaMakeCurrent(self._ctx, self._buf, 0x1401, 1, 1)  # GL_UNSIGNED_BYTE
-
-    def __exit__(self, *exc: object) -> None:
-        self._lib.OSMesaMakeCurrent(None, None, 0, 0, 0)
-
-    def release(self) -> None:
-        self._lib.OSMesaDestroyContext(self._ctx)
-
-
-def osmesa_context() -> Any:
-    import moderngl
-
-    loader = _OSMesaLoader()
-    loader.__enter__()
-    return moderngl.create_context(standalone=True, context=loader, require=330)
-
-
-class _EmbreexHits:
-    """Ray casting with the ``embreex`` package (Embree 4), same rays as the open3d backend."""
-
-    name = "embreex"
-
-    def __init__(self, mesh: Any, intr: Any) -> None:
-        import embreex
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
-
-        from services.sim.renderers.raycast import pixel_rays_cam
-
-        self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._scene, np.ascontiguousarray(mesh.vertices[mesh.triangles], dtype=np.float32))
-        self._dirs_cam = pixel_rays_cam(intr)
-        self._shape = (intr.height_px, intr.width_px)
-        self.description = f"embreex {getattr(embreex, '__version__', '?')} (Embree 4, one thread)"
-
-    def hits(self, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T = np.asarray(T, dtype=np.float32)
-        dirs = np.ascontiguousarray((T[:3, :3] @ self._dirs_cam).T)
-        org = np.ascontiguousarray(np.broadcast_to(T[:3, 3], dirs.shape))
-        res = self._scene.run(org, dirs, output=1)
-        hit = np.where(res["geomID"] >= 0, res["primID"] + 1, 0).astype(np.int32).reshape(self._shape)
-        return hit, res["tfar"].reshape(self._shape)
-
-    def close(self) -> None:
-        self._scene = None
 
 
 # ---- one option, in its own process ---------------------------------------------------------------------
@@ -140,6 +67,7 @@ def _child(args: argparse.Namespace) -> dict[str, Any]:
     os.environ.update(v.env)  # before anything loads Mesa
 
     from bench.sim import walk
+    from bench.sim_backends import EmbreexHits, WgpuHits, osmesa_context
     from bench.stats import summarize
     from services.sim.render import CameraSpec, Renderer
     from services.sim.renderers.raster import RasterHits
@@ -152,7 +80,9 @@ def _child(args: argparse.Namespace) -> dict[str, Any]:
         if v.build == "osmesa":
             backend: Any = RasterHits(scene.mesh, cam.intrinsics, osmesa_context, platform="OSMesa")
         elif v.build == "embreex":
-            backend = _EmbreexHits(scene.mesh, cam.intrinsics)
+            backend = EmbreexHits(scene.mesh, cam.intrinsics)
+        elif v.build == "wgpu":
+            backend = WgpuHits(scene.mesh, cam.intrinsics)
         else:
             backend = v.build
         renderer = Renderer(scene.mesh, cam, backend=backend)

@@ -36,6 +36,8 @@ class RaycastHits:
         self._dirs_cam = pixel_rays_cam(intr)
         self._rays = np.empty((self._dirs_cam.shape[1], 6), dtype=np.float32)
         self.description = f"open3d {o3d.__version__} RaycastingScene (Embree, CPU)"
+        # The first cast builds the BVH; do it now so frame timings are steady.
+        self.hits(np.eye(4))
 
     def hits(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         T = np.asarray(T_world_cam, dtype=np.float32)
