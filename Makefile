@@ -17,6 +17,12 @@ $(STAMP): pyproject.toml
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null; } \
 	  || echo "warning: could not install libusb-1.0-0; open3d will not import"
+	@# The simulator's OpenGL renderer needs EGL, libGL (glcontext loads both) and Mesa's software rasteriser
+	@# (llvmpipe, in the DRI drivers); without them it falls back to ray casting, several times slower.
+	@{ ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' && ldconfig -p | grep -q 'libGL.so.1' && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; } || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri >/dev/null; } \
+	  || echo "warning: could not install Mesa's EGL and GL (libegl-mesa0, libgl1-mesa-dri); the simulator will ray cast"
 	$(PY) -m pip install -q --disable-pip-version-check torch==2.13.0
 	$(PY) -m pip install -q --disable-pip-version-check -e '.[all,dev]'
 	@touch $(STAMP)

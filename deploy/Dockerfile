@@ -5,9 +5,10 @@ FROM python:3.11-slim
 ARG EXTRAS=all
 ENV PIP_NO_CACHE_DIR=1 PYTHONUNBUFFERED=1 HF_HUB_OFFLINE=1
 
-# libusb: open3d needs it; curl: handy for health checks by hand.
+# libusb: open3d needs it; EGL, libGL (glcontext loads both) and Mesa's DRI drivers: the simulator's
+# OpenGL renderer (llvmpipe without a GPU; without them it ray casts); curl: health checks by hand.
 RUN apt-get update \
- && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 curl \
+ && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri curl \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
