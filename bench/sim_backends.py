@@ -28,7 +28,7 @@ class _OSMesaLoader:
     """A moderngl context loader on an OSMesa context (core profile 3.3, bound to a 1x1 buffer: the
     renderer draws into its own framebuffer objects)."""
 
-    _ATTRS = [0x22, 0x1908, 0x30, 24, 0x33, 0x34, 0x36, 3, 0x37, 3, 0]  # format RGBA, depth 24, core 3.3
+    _ATTRS = (0x22, 0x1908, 0x30, 24, 0x33, 0x34, 0x36, 3, 0x37, 3, 0)  # format RGBA, depth 24, core 3.3
 
     def __init__(self) -> None:
         name = ctypes.util.find_library("OSMesa")

@@ -101,7 +101,7 @@ def _run_child(v: Variant, args: argparse.Namespace, folder: Path) -> dict[str, 
     cmd = [sys.executable, "-m", "bench.sim_compare", "--child", v.name, "--seed", str(args.seed),
            "--width", str(args.width), "--height", str(args.height), "--frames", str(args.frames),
            "--out", str(folder)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False)
     if p.returncode != 0:
         tail = (p.stderr.strip().splitlines() or ["no output"])[-1]
         return {"error": f"exit {p.returncode}: {tail[:160]}"}

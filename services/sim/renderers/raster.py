@@ -83,7 +83,7 @@ def _release(ctx: Any, objects: list[Any]) -> None:
             for o in objects:
                 o.release()
         ctx.release()
-    except Exception:  # noqa: BLE001 - at interpreter exit the GL library may already be gone
+    except Exception:  # noqa: BLE001, S110 - at interpreter exit the GL library may already be gone
         pass
 
 

@@ -29,7 +29,7 @@ from scipy import ndimage
 
 from services.perception.colors import REFERENCE_RGB, colour_stats, score_colour
 from services.sim import render
-from services.sim.render import CameraSpec, Renderer, RenderedFrame, RendererUnavailable
+from services.sim.render import CameraSpec, RenderedFrame, Renderer, RendererUnavailable
 from services.sim.scene import build_scene
 
 CAM = CameraSpec(width_px=320, height_px=240)
@@ -178,7 +178,8 @@ def test_a_driver_that_draws_nothing_falls_back(require_raster) -> None:
             "from services.sim.scene import build_scene\n"
             "print('backend', Renderer(build_scene(2).mesh, CameraSpec(width_px=64, height_px=48)).backend)\n")
     env = {**os.environ, "GALLIUM_DRIVER": "softpipe", "CNAV_SIM_RENDERER": "auto"}
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120,
+                       check=False)
     assert p.returncode == 0, p.stderr
     assert "backend raycast" in p.stdout
     assert "WARNING sim renderer: raycast" in p.stderr and "self-check" in p.stderr
