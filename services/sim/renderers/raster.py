@@ -14,6 +14,7 @@ mesh's bounding box, so clipping removes nothing the ray caster would see.
 
 from __future__ import annotations
 
+import os
 import weakref
 from collections.abc import Callable
 from typing import Any
@@ -51,11 +52,21 @@ void main() {
 """
 
 
+_egl_pid: int | None = None  # the process that opened EGL (Mesa keeps one display per process)
+
+
 def egl_context() -> Any:
     """A headless moderngl context on EGL (Mesa's llvmpipe where there is no GPU)."""
     import moderngl
 
-    return moderngl.create_context(standalone=True, backend="egl", require=GL_VERSION)
+    global _egl_pid
+    if _egl_pid not in (None, os.getpid()):
+        # A forked child inherits Mesa's display but not its rasteriser threads: a new context hangs.
+        raise RuntimeError("this process was forked from one that had opened EGL; Mesa cannot start again "
+                           "after a fork (start children with the 'spawn' method)")
+    ctx = moderngl.create_context(standalone=True, backend="egl", require=GL_VERSION)
+    _egl_pid = os.getpid()
+    return ctx
 
 
 def clip_from_cam(intr: Intrinsics, near_m: float, far_m: float) -> np.ndarray:
@@ -76,8 +87,11 @@ def _mat4(M: np.ndarray) -> bytes:
     return np.ascontiguousarray(np.asarray(M, dtype=np.float32).T).tobytes()
 
 
-def _release(ctx: Any, objects: list[Any]) -> None:
-    """Free the GL objects, then the context (a finaliser: holds no reference to the backend)."""
+def _release(ctx: Any, objects: list[Any], pid: int) -> None:
+    """Free the GL objects, then the context (a finaliser: holds no reference to the backend). Not in a
+    forked child, where the context is not usable (and freeing it would hang)."""
+    if os.getpid() != pid:
+        return
     try:
         with ctx:
             for o in objects:
@@ -102,11 +116,12 @@ class RasterHits:
         except Exception as e:  # ImportError, a missing libEGL, no EGL device, GL older than 3.3, ...
             raise RendererUnavailable(f"no OpenGL {GL_VERSION // 100}.{GL_VERSION % 100 // 10} context: "
                                       f"{type(e).__name__}: {e}") from e
+        self._pid = os.getpid()
         self._shape = (intr.height_px, intr.width_px)
         self._hit = np.zeros(self._shape, np.int32)
         self._z = np.zeros(self._shape, np.float32)
         objects: list[Any] = []
-        self._finalizer = weakref.finalize(self, _release, self._ctx, objects)
+        self._finalizer = weakref.finalize(self, _release, self._ctx, objects, self._pid)
         try:
             with self._ctx:
                 self._build(mesh, intr, objects)
@@ -160,6 +175,9 @@ class RasterHits:
             vbo.release()
 
     def hits(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if os.getpid() != self._pid:
+            raise RuntimeError("a raster renderer cannot be used in a forked child (its GL context stays "
+                               "with the parent); make a new Renderer in a process started with 'spawn'")
         with self._ctx:
             return self._draw(T_world_cam)
 

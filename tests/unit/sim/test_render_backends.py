@@ -96,9 +96,9 @@ def test_colour_answers_match_the_ray_caster(pairs) -> None:
         for oid in np.unique(ref.instance_ids):
             if oid <= 0:
                 continue
+            stats, ref_stats = colour_stats(a.rgb, a.instance_ids == oid), colour_stats(ref.rgb, ref.instance_ids == oid)
             for colour in REFERENCE_RGB:
-                got = score_colour(colour_stats(a.rgb, a.instance_ids == oid), colour)[0]
-                want = score_colour(colour_stats(ref.rgb, ref.instance_ids == oid), colour)[0]
+                got, want = score_colour(stats, colour)[0], score_colour(ref_stats, colour)[0]
                 assert got == want, f"scene {seed}, instance {oid}, {colour!r}: raster {got}, ray cast {want}"
                 asked += 1
     assert asked >= 100
@@ -183,3 +183,37 @@ def test_a_driver_that_draws_nothing_falls_back(require_raster) -> None:
     assert p.returncode == 0, p.stderr
     assert "backend raycast" in p.stdout
     assert "WARNING sim renderer: raycast" in p.stderr and "self-check" in p.stderr
+
+
+def test_a_forked_child_falls_back_instead_of_hanging(require_raster) -> None:
+    """Mesa's rasteriser threads do not survive fork(): a child of a process that opened EGL must not
+    try to (it would hang), nor use the parent's renderer."""
+    import os
+    import select
+
+    parent = Renderer(_mesh(), CAM, backend="raster")
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report, then leave without running the parent's exit handlers
+        try:
+            child = Renderer(_mesh(), CAM, backend="auto")
+            child.render(3.0, 3.0, 0.4)
+            try:
+                parent.render(3.0, 3.0, 0.4)
+                used_parent = "rendered"
+            except RuntimeError:
+                used_parent = "refused"
+            os.write(write_fd, f"{child.backend} {used_parent}".encode())
+        finally:
+            os._exit(0)
+    os.close(write_fd)
+    try:
+        ready, _, _ = select.select([read_fd], [], [], 60.0)
+        report = os.read(read_fd, 100).decode() if ready else "hung"
+    finally:
+        os.close(read_fd)
+        if report == "hung":
+            os.kill(pid, 9)
+        os.waitpid(pid, 0)
+    assert report == "raycast refused"
+    assert parent.render(3.0, 3.0, 0.4).instance_ids.shape == (240, 320)
