@@ -9,7 +9,7 @@ through ``(u - cx) / fx``, exactly the reference's ray, and the depth written is
 interpolation of camera z, which is linear on a triangle, so it is exact up to float rounding. Pixels
 on triangle edges may go to the other triangle (the two tie-break rules differ); nothing else differs.
 The near plane (:data:`NEAR_M`) is far inside the agent's radius, and the far plane lies beyond the
-mesh's bounding box, so clipping removes nothing the ray caster would see.
+mesh's bounding box from wherever the camera is, so clipping removes nothing the ray caster would see.
 """
 
 from __future__ import annotations
@@ -145,9 +145,9 @@ class RasterHits:
         fbo = ctx.framebuffer([hit_tex, z_tex], depth)
         objects += [fbo, depth, z_tex, hit_tex, vao, ibo, vbo, prog]
         lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-        # The camera is inside the bounding box, so nothing is farther than its diagonal.
-        far_m = float(np.linalg.norm(hi - lo)) + 1.0
-        prog["clip_from_cam"].write(_mat4(clip_from_cam(intr, NEAR_M, far_m)))
+        self._corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                  for z in (lo[2], hi[2])])
+        self._intr = intr
         self._prog, self._fbo = prog, fbo
         self._mode = moderngl.TRIANGLES
         ctx.enable(moderngl.DEPTH_TEST)
@@ -182,7 +182,11 @@ class RasterHits:
             return self._draw(T_world_cam)
 
     def _draw(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self._prog["cam_from_world"].write(_mat4(np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))))
+        T = np.asarray(T_world_cam, dtype=np.float64)
+        # The far plane just beyond the mesh's farthest bounding-box corner: no clipping, from any pose.
+        far_m = float(np.linalg.norm(self._corners - T[:3, 3], axis=1).max()) + 1.0
+        self._prog["clip_from_cam"].write(_mat4(clip_from_cam(self._intr, NEAR_M, far_m)))
+        self._prog["cam_from_world"].write(_mat4(np.linalg.inv(T)))
         self._fbo.use()
         self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self._vao.render(self._mode)

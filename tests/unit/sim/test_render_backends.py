@@ -14,8 +14,11 @@ Tolerances, checked pixel by pixel on seeded scenes and poses (public ``Renderer
   that overlap at a junction, object parts sharing a face): there both renderers speckle, each with its
   own rounding. So a colour may differ only on an id edge or where the surface is the same (same id,
   depth within 1 mm); at most 0.1 % of the pixels may differ otherwise.
-* colour answers (``services.perception.colors``, what the sim backend's attribute VQA reads): the score
-  of every reference colour for every visible object is the same integer with both renderers.
+* colour answers (``services.perception.colors``, what the sim backend's attribute VQA reads): for every
+  visible object and every reference colour the answer (No 0-4 / Unknown 5-10 / Yes 11-15, what the
+  planner acts on) is the same, and the score itself on >= 99 % of the questions. A score can move by a
+  point where an object's parts z-fight (measured: 2 of 3,756 questions on 96 frames of 16 scenes, both
+  within one answer band; no answer changed).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from services.common.messages import verdict_of_score
 from services.perception.colors import REFERENCE_RGB, colour_stats, score_colour
 from services.sim import render
 from services.sim.render import CameraSpec, RenderedFrame, Renderer, RendererUnavailable
@@ -91,7 +95,7 @@ def test_rgb_differs_only_on_edges_and_coplanar_ties(pairs) -> None:
 
 
 def test_colour_answers_match_the_ray_caster(pairs) -> None:
-    asked = 0
+    asked, same_score = 0, 0
     for seed, a, ref in pairs:
         for oid in np.unique(ref.instance_ids):
             if oid <= 0:
@@ -99,9 +103,12 @@ def test_colour_answers_match_the_ray_caster(pairs) -> None:
             stats, ref_stats = colour_stats(a.rgb, a.instance_ids == oid), colour_stats(ref.rgb, ref.instance_ids == oid)
             for colour in REFERENCE_RGB:
                 got, want = score_colour(stats, colour)[0], score_colour(ref_stats, colour)[0]
-                assert got == want, f"scene {seed}, instance {oid}, {colour!r}: raster {got}, ray cast {want}"
+                assert verdict_of_score(got) == verdict_of_score(want), \
+                    f"scene {seed}, instance {oid}, {colour!r}: raster {got}, ray cast {want}"
                 asked += 1
+                same_score += got == want
     assert asked >= 100
+    assert same_score >= 0.99 * asked, f"{asked - same_score} of {asked} scores differ"
 
 
 def _mesh():

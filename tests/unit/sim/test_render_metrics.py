@@ -68,6 +68,16 @@ def test_depth_and_ids_match_known_geometry(backend) -> None:
     assert np.all(on_box[:, 0] > 1.49) and np.all(on_box[:, 0] < 1.91) and np.all(on_box[:, 2] < 0.51)
 
 
+def test_far_geometry_is_not_clipped(backend) -> None:
+    """A box 60 m away, far outside the mesh's own extent as seen from the camera: the ray caster sees
+    it (id, colour; no depth beyond the sensor's 5 m), so the rasteriser must not clip it away."""
+    mb = MeshBuilder()
+    mb.box((60.0, -2.0, 0.0), (60.5, 2.0, 2.0), (30, 30, 200), 5)
+    f = Renderer(mb.build(), SMALL, backend=backend).render(0.0, 0.0, 0.0)
+    assert f.instance_ids[60, 80] == 5 and f.depth_m[60, 80] == 0.0
+    assert f.rgb[60, 80, 2] > 2 * f.rgb[60, 80, 0]
+
+
 def test_spl_definition() -> None:
     assert spl(True, 5.0, 5.0) == 1.0
     assert spl(True, 5.0, 10.0) == 0.5
