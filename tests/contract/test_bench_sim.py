@@ -34,7 +34,7 @@ def test_bench_sim_reports_the_renderer_it_measured():
 def test_bench_sim_compare_renders_every_option_on_the_same_walk():
     out = _bench_sim("--compare", "--frames", "2")
     rows = {v["variant"]: v for v in out["variants"]}
-    assert list(rows)[0] == "raycast (open3d)" and "raster (OpenGL, EGL, llvmpipe)" in rows
+    assert next(iter(rows)) == "raycast (open3d)" and "raster (OpenGL, EGL, llvmpipe)" in rows
     assert "load_avg_1m_before" in out and out["frames"] == 2
     ref = rows["raycast (open3d)"]
     assert ref["ids_equal_pct"] == 100.0 and ref["frames_per_s"] > 0
