@@ -21,7 +21,7 @@ import numpy as np
 from services.common.geometry import Intrinsics
 from services.sim.mesh import TriMesh
 from services.sim.renderers.raster import NEAR_M, clip_from_cam
-from services.sim.renderers.raycast import pixel_rays_cam
+from services.sim.renderers.raycast import pixel_rays_cam, rotate_into
 
 
 class _OSMesaLoader:
@@ -70,7 +70,7 @@ def osmesa_context() -> Any:
 
 
 class EmbreexHits:
-    """Ray casting with ``embreex`` (Embree 4), the same rays as the open3d backend; one thread."""
+    """Ray casting with ``embreex`` (Embree 4), the same rays as the open3d backend."""
 
     name = "embreex"
 
@@ -82,13 +82,13 @@ class EmbreexHits:
         self._scene = rtcore_scene.EmbreeScene()
         TriangleMesh(self._scene, np.ascontiguousarray(mesh.vertices[mesh.triangles], dtype=np.float32))
         self._dirs_cam = pixel_rays_cam(intr)
+        self._dirs = np.empty((self._dirs_cam.shape[1], 3), np.float32)
         self._shape = (intr.height_px, intr.width_px)
-        self.description = f"embreex {getattr(embreex, '__version__', '?')} (Embree 4, one thread)"
+        self.description = f"embreex {getattr(embreex, '__version__', '?')} (Embree 4)"
 
     def hits(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T = np.asarray(T_world_cam, dtype=np.float32)
-        dirs = np.ascontiguousarray((T[:3, :3] @ self._dirs_cam).T)
-        org = np.ascontiguousarray(np.broadcast_to(T[:3, 3], dirs.shape))
+        dirs = rotate_into(self._dirs_cam, T_world_cam, self._dirs)
+        org = np.ascontiguousarray(np.broadcast_to(np.asarray(T_world_cam, np.float32)[:3, 3], dirs.shape))
         res = self._scene.run(org, dirs, output=1)
         hit = np.where(res["geomID"] >= 0, res["primID"] + 1, 0).astype(np.int32).reshape(self._shape)
         return hit, res["tfar"].reshape(self._shape)

@@ -5,7 +5,7 @@ its driver and thread settings once per process and open3d's thread pool is size
 a fresh process also keeps one option's idle threads from slowing the next. The options:
 
 * ``raycast``: open3d ``RaycastingScene`` (what the simulator falls back to), all cores and one core;
-* ``embreex``: Embree 4 through the ``embreex`` package, if installed (one ray at a time in C, one thread);
+* ``embreex``: Embree 4 through the ``embreex`` package, if installed (its own ray loop);
 * ``raster``: OpenGL through EGL with Mesa's llvmpipe (what the simulator uses), all cores and one core;
 * ``raster softpipe``: the same through Mesa's softpipe (no JIT), which draws nothing into these targets
   and so fails the start-up self-check;
@@ -47,7 +47,7 @@ class Variant:
 VARIANTS = [
     Variant("raycast (open3d)", "raycast"),
     Variant("raycast (open3d), 1 core", "raycast", cores=1),
-    Variant("embreex (Embree 4), 1 thread", "embreex"),
+    Variant("embreex (Embree 4)", "embreex"),
     Variant("raster (OpenGL, EGL, llvmpipe)", "raster"),
     Variant("raster (OpenGL, EGL, llvmpipe), 1 core", "raster", cores=1, env={"LP_NUM_THREADS": "1"}),
     Variant("raster (OpenGL, EGL, softpipe)", "raster", env={"GALLIUM_DRIVER": "softpipe"}),

@@ -22,6 +22,23 @@ def pixel_rays_cam(intr: Intrinsics) -> np.ndarray:
                      np.ones(u.size, np.float32)])
 
 
+def rotate_into(dirs_cam: np.ndarray, T_world_cam: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """World-frame directions (N, 3) of the camera-frame ``dirs_cam`` (3, N), written into ``out`` (may be
+    a strided view, e.g. the direction half of an (N, 6) ray buffer).
+
+    Three multiply-adds per axis, not an (N, 3) @ (3, 3) product: BLAS would wake its own threads, which
+    then spin against the casting threads (tens of ms a frame on two cores).
+    """
+    dx, dy, dz = dirs_cam
+    R = np.asarray(T_world_cam, dtype=np.float32)[:3, :3]
+    for k in range(3):
+        col = out[:, k]
+        np.multiply(dx, R[k, 0], out=col)
+        col += dy * R[k, 1]
+        col += dz * R[k, 2]
+    return out
+
+
 class RaycastHits:
     """open3d ray casting of one mesh; not thread-safe (the caller serialises)."""
 
@@ -40,16 +57,8 @@ class RaycastHits:
         self.hits(np.eye(4))
 
     def hits(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T = np.asarray(T_world_cam, dtype=np.float32)
-        self._rays[:, :3] = T[:3, 3]
-        # World directions as three multiply-adds per axis, not an (N, 3) @ (3, 3) product: BLAS would
-        # wake its own threads, which then spin against open3d's casting threads (tens of ms a frame).
-        dx, dy, dz = self._dirs_cam
-        for k in range(3):
-            out = self._rays[:, 3 + k]
-            np.multiply(dx, T[k, 0], out=out)
-            out += dy * T[k, 1]
-            out += dz * T[k, 2]
+        self._rays[:, :3] = np.asarray(T_world_cam, dtype=np.float32)[:3, 3]
+        rotate_into(self._dirs_cam, T_world_cam, self._rays[:, 3:])
         res = self._scene.cast_rays(o3d.core.Tensor.from_numpy(self._rays))
         # open3d's "no hit" id is 0xFFFFFFFF, i.e. -1 as int32: + 1 gives the shared convention (0 = none).
         hit = res["primitive_ids"].numpy().view(np.int32).reshape(self._shape) + 1
