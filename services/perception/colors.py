@@ -9,7 +9,7 @@ small, too dark or cut by the image border answers Unknown.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -129,9 +129,20 @@ def _surround_l(rgb: np.ndarray, mask: np.ndarray, gain: float, pad_px: int = 12
 
 @dataclass(frozen=True)
 class VisibilityLimits:
+    """When a pixel-based answer is Unknown. ``min_area_px`` is for a 640x480 image and scales with the
+    image (:meth:`for_image`): a VLM sees the picture at its own input size, so what counts is the object's
+    share of the view. ``border_fraction`` (a mask cut by the image border) makes shape Unknown, whose
+    outline is then partly missing; a colour question is answered from the pixels that are visible
+    unless ``border_colour`` asks for the stricter rule."""
+
     min_area_px: int = 300
     dark_l: float = 18.0
     border_fraction: float = 0.25
+    border_colour: bool = False
+
+    def for_image(self, height_px: int, width_px: int) -> "VisibilityLimits":
+        scale = (height_px * width_px) / (640 * 480)
+        return replace(self, min_area_px=max(20, int(round(self.min_area_px * scale))))
 
 
 def score_colour(stats: ColourStats, asked: str, limits: VisibilityLimits = VisibilityLimits()) -> tuple[int, list[str]]:
@@ -141,7 +152,7 @@ def score_colour(stats: ColourStats, asked: str, limits: VisibilityLimits = Visi
         return 7, [f"colour {asked!r} is not a known colour name; answering Unknown"]
     if stats.area_px < limits.min_area_px:
         return 6, [f"mask of {stats.area_px} px is below {limits.min_area_px} px; answering Unknown"]
-    if stats.border >= limits.border_fraction:
+    if limits.border_colour and stats.border >= limits.border_fraction:
         return 6, [f"mask is cut by the image border ({stats.border:.0%} of its box); answering Unknown"]
     f_ask = stats.fractions.get(colour, 0.0)
     # A dark object in a lit surround is black by nature; dark with a dark surround is just poorly lit.

@@ -65,7 +65,8 @@ class SimBackend(PerceptionBackend):
         self.s = settings or Settings()
         self.embedder = embedder or TextEmbedder(self.s.embedder_path)
         self.matcher = CategoryMatcher(self.embedder, self.s.category_match_threshold)
-        self.limits = VisibilityLimits(self.s.vqa_min_area_px, self.s.vqa_dark_l, self.s.vqa_border_fraction)
+        self.limits = VisibilityLimits(self.s.vqa_min_area_px, self.s.vqa_dark_l, self.s.vqa_border_fraction,
+                                       self.s.vqa_border_colour)
         self._assign_cache: dict[tuple[tuple[str, ...], str], tuple[tuple[str, float] | None, tuple[str, float]]] = {}
 
     # ---- lifecycle -------------------------------------------------------------------------------
@@ -223,11 +224,12 @@ class SimBackend(PerceptionBackend):
     def attribute(self, frame: FrameInput, mask: np.ndarray, question: str, atype: AttributeType | None,
                   value: str | None) -> AttributeAnswer:
         colour = canonical_colour(value) or (colour_in_text(question) if atype in (None, AttributeType.COLOR) else None)
+        limits = self.limits.for_image(*frame.rgb.shape[:2])
         if atype is AttributeType.SHAPE or (colour is None and (value or "").lower() in ROUND_WORDS | BOXY_WORDS):
-            score, warns = score_shape(mask, value or question, self.limits, self.s.vqa_border_px)
+            score, warns = score_shape(mask, value or question, limits, self.s.vqa_border_px)
             return AttributeAnswer(score, warns)
         if colour is None:
             return AttributeAnswer(7, [f"no colour named in value {value!r} or the question; answering Unknown"])
         stats = colour_stats(frame.rgb, mask, self.s.vqa_border_px)
-        score, warns = score_colour(stats, colour, self.limits)
+        score, warns = score_colour(stats, colour, limits)
         return AttributeAnswer(score, warns)

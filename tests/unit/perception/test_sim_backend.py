@@ -142,10 +142,27 @@ def test_colour_unknown_when_small_dark_or_truncated(sim_backend):
     small = make_scene([("vase", "red", (300, 200, 310, 210))])
     dark = make_scene([("dresser", "white", (200, 150, 400, 350))], shade=(0.06, 0.08))
     cut = make_scene([("dresser", "red", (0, 100, 200, 479))])
-    for scene, why in ((small, "below"), (dark, "dark"), (cut, "border")):
+    for scene, why in ((small, "below"), (dark, "dark")):
         ans = be.attribute(_frame(scene), scene.ids == 1, "Is it blue?", AttributeType.COLOR, "blue")
         assert verdict_of_score(ans.score_0_15) is Verdict.UNKNOWN, (why, ans)
         assert any(why in w for w in ans.warnings)
+    # A cut-off object still shows its colour: a No from the visible pixels; the stricter rule on demand.
+    ans = be.attribute(_frame(cut), cut.ids == 1, "Is it blue?", AttributeType.COLOR, "blue")
+    assert verdict_of_score(ans.score_0_15) is Verdict.NO
+    ans = sim_backend(vqa_border_colour=True).attribute(_frame(cut), cut.ids == 1, "Is it blue?",
+                                                          AttributeType.COLOR, "blue")
+    assert verdict_of_score(ans.score_0_15) is Verdict.UNKNOWN and any("border" in w for w in ans.warnings)
+    ans = be.attribute(_frame(cut), cut.ids == 1, "Is it rectangular?", AttributeType.SHAPE, "rectangular")
+    assert verdict_of_score(ans.score_0_15) is Verdict.UNKNOWN          # its outline is cut: shape unknown
+
+
+def test_min_area_scales_with_the_image(sim_backend):
+    """300 px of a 640x480 frame is the same share as 42 px of a 240x180 one."""
+    from services.common.messages import AttributeType, Verdict, verdict_of_score
+
+    scene = make_scene([("vase", "red", (100, 80, 108, 88))], h=180, w=240)    # 64 px: 0.15% of the view
+    ans = sim_backend().attribute(_frame(scene), scene.ids == 1, "Is it red?", AttributeType.COLOR, "red")
+    assert verdict_of_score(ans.score_0_15) is Verdict.YES
 
 
 def test_category_confirmation_and_box_segmentation(sim_backend):
