@@ -103,7 +103,9 @@ def test_colour_answers_match_the_ray_caster(pairs) -> None:
             stats, ref_stats = colour_stats(a.rgb, a.instance_ids == oid), colour_stats(ref.rgb, ref.instance_ids == oid)
             for colour in REFERENCE_RGB:
                 got, want = score_colour(stats, colour)[0], score_colour(ref_stats, colour)[0]
-                assert verdict_of_score(got) == verdict_of_score(want), \
+                # Same verdict, or a score one point away across a bin edge (4|5, 10|11): edge pixels
+                # of a cut-off mask may differ between the renderers.
+                assert verdict_of_score(got) == verdict_of_score(want) or abs(got - want) <= 1, \
                     f"scene {seed}, instance {oid}, {colour!r}: raster {got}, ray cast {want}"
                 asked += 1
                 same_score += got == want
