@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -156,6 +157,10 @@ class Launcher:
         self._say: Callable[[str], None] = lambda text: print(text, flush=True)
 
     # ---- environment ----------------------------------------------------------------------------
+    @property
+    def sim_episodes_dir(self) -> Path:
+        return self.run_dir / "sim-episodes"
+
     def env_for(self, name: str) -> dict[str, str]:
         env = dict(os.environ)
         env.update({
@@ -164,6 +169,8 @@ class Launcher:
             "CNAV_ROUTER_PORT": str(self.zenoh_port),
             "PYTHONUNBUFFERED": "1",
         })
+        # Generated episode sets outlive a restarted simulator (emptied by up(): a fresh stack starts clean).
+        env.setdefault("CNAV_SIM_EPISODES_DIR", str(self.sim_episodes_dir))
         for svc, prefix in ENV_PREFIX.items():
             env[f"CNAV_{prefix}_HTTP_HOST"] = LOOPBACK
             env[f"CNAV_{prefix}_HTTP_PORT"] = str(self.ports[svc])
@@ -223,6 +230,8 @@ class Launcher:
             raise LaunchError(f"a stack is already running from {self.run_dir} (contextnav down first)")
         self._check_ports()
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.env_for("sim")["CNAV_SIM_EPISODES_DIR"] == str(self.sim_episodes_dir):
+            shutil.rmtree(self.sim_episodes_dir, ignore_errors=True)    # the last stack's generated sets
         try:
             for name in ("router",) + self.services:
                 t0 = time.monotonic()

@@ -11,11 +11,16 @@ runner that subscribed late), ``GET /episodes/{id}/result?robot=``, ``GET /robot
 ``POST /episodes/generate`` (``{split, n, seed, name?, success_radius_m?, max_steps?}``: add a generated
 split to the running simulator, so one simulator serves several splits, or one split under other success
 rules) and ``GET /episodes/{id}/trajectory?robot=`` (the walked x, y points of a robot's episode).
+
+With ``CNAV_SIM_EPISODES_DIR`` set, every generated set is stored there before the route answers 200
+(:mod:`services.sim.store`) and loaded back at start-up, so a restarted simulator can still start the
+episodes of a generated split (a runner re-runs the one a crash interrupted).
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections import OrderedDict
 from collections.abc import AsyncIterator
@@ -36,6 +41,7 @@ from services.sim.formats import load
 from services.sim.render import CameraSpec
 from services.sim.settings import Settings
 from services.sim.simulator import EpisodeNotRunnable, RobotSession, Simulator
+from services.sim.store import EpisodeStore
 
 SERVICE = "sim"
 log = logging.getLogger("contextnav.sim")
@@ -258,6 +264,11 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
     holder: dict[str, Any] = {}
     # Loaded here, not in the lifespan, so that a bad file fails the start with a one-line reason.
     eps = episodes if episodes is not None else load_episodes(settings)
+    # Sets added by POST /episodes/generate before a restart; an unreadable stored file is skipped (logged).
+    store = EpisodeStore(settings.episodes_dir) if settings.episodes_dir else None
+    if store is not None:
+        eps = [*eps, *store.load({e.episode_id: e for e in eps})]
+    generate_lock = store.lock if store is not None else threading.Lock()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -271,6 +282,9 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         state.details["frames_sent"] = lambda: str(svc.frames_sent)
         state.details["actions_applied"] = lambda: str(sim.applied)
         state.details["actions_dropped"] = lambda: ",".join(f"{k}={v}" for k, v in sorted(sim.dropped.items())) or "0"
+        if store is not None:
+            state.details["episode_store"] = lambda: (f"{store.dir}: {len(store.sets)} sets"
+                                                      + (f", {len(store.errors)} skipped" if store.errors else ""))
         try:
             yield
         finally:
@@ -315,14 +329,21 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         except ValueError as exc:
             raise HTTPException(422, detail=f"n: {exc}") from None
         sim = svc().sim
-        with sim.lock:
-            clash = [e.episode_id for e in new if e.episode_id in sim.episodes and sim.episodes[e.episode_id] != e]
-            if clash:
-                raise HTTPException(409, detail=f"name: episode {clash[0]!r} exists with other content; "
-                                                f"pick another name")
-            fresh = {e.episode_id: e for e in new if e.episode_id not in sim.episodes}
-            # A new dict, swapped in: readers iterating the old one are not disturbed.
-            sim.episodes = {**sim.episodes, **fresh}
+        with generate_lock:    # one generate at a time: the clash check still holds when the set is added
+            with sim.lock:
+                clash = [e.episode_id for e in new if e.episode_id in sim.episodes and sim.episodes[e.episode_id] != e]
+                if clash:
+                    raise HTTPException(409, detail=f"name: episode {clash[0]!r} exists with other content; "
+                                                    f"pick another name")
+            if store is not None:      # on disk before it is answerable: a 200 survives a restart
+                try:
+                    store.save(new[0].split, new, req.split, req.seed)
+                except OSError as exc:
+                    raise HTTPException(503, detail=f"episodes_dir: cannot store the set ({exc})") from None
+            with sim.lock:
+                fresh = {e.episode_id: e for e in new if e.episode_id not in sim.episodes}
+                # A new dict, swapped in: readers iterating the old one are not disturbed.
+                sim.episodes = {**sim.episodes, **fresh}
         first = new[0]
         return GenerateReply(split=first.split, added=len(fresh), existing=len(new) - len(fresh),
                              success_radius_m=first.success_radius_m, max_steps=first.max_steps,

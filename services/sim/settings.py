@@ -15,6 +15,10 @@ class Settings(ServiceSettings):
     http_port: int = Field(default=8001, ge=0, le=65535, description="HTTP port")
     episodes: str | None = Field(default=None, description="Episode file (.json.gz; contextnav, CoIN-Bench or "
                                  "InstanceNav format). Unset: generate split/n/seed at start-up")
+    episodes_dir: str | None = Field(default=None, description="Folder where POST /episodes/generate stores "
+                                     "the sets it adds (one .json.gz per name, written atomically) and from which "
+                                     "a (re)started simulator loads them back. Unset: not stored. The launcher "
+                                     "sets RUN_DIR/sim-episodes (emptied by each `up`)")
     split: str = Field(default="coin-seen", description="Split generated when no episode file is given")
     n: int = Field(default=6, ge=0, le=10_000, description="Episodes generated at start-up")
     seed: int = Field(default=0, ge=0, description="Seed of the generated episodes")
