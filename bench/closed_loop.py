@@ -165,6 +165,9 @@ class EpisodeRunner:
         self._alive = self._bus.watch_alive(all_alive())
         self._stop = threading.Event()
         self._owners_seen: set[str] = set()     # episode owners with a live token when the attempt began
+        self._seen_at_start: set[str] = set()   # every service with a live token when the attempt began
+        self._expect_back: set[str] = set()     # after a router outage: every service to wait for
+        self._goal_id: str | None = None        # the goal of the attempt in flight
         # The tokens' history arrives asynchronously: give it a moment, or the first attempt would not
         # know that the planner and simulator have tokens to lose (a stack without tokens just waits).
         deadline = time.monotonic() + 2.0
@@ -201,8 +204,9 @@ class EpisodeRunner:
         t0 = time.monotonic()
         while time.monotonic() - t0 < self.service_wait_s:
             alive = self.services_alive()
-            if self._healthy(self.ep.planner_url) and self._healthy(self.ep.sim_url) and \
-                    all(s in alive for s in EPISODE_OWNERS if s in self._owners_seen):
+            need = self._expect_back or {s for s in EPISODE_OWNERS if s in self._owners_seen}
+            if self._healthy(self.ep.planner_url) and self._healthy(self.ep.sim_url) and need <= alive:
+                self._expect_back = set()
                 return time.monotonic() - t0
             if self._stop.wait(0.3):
                 break
@@ -246,26 +250,45 @@ class EpisodeRunner:
         waited = 0.0
         for attempt in range(1, self.retries + 2):
             try:
-                row = self._attempt(episode_id, options)
+                row = self._attempt(episode_id, options, rerun=attempt > 1)
             except Interrupted as exc:
                 interruptions.append(str(exc))
                 self.log(f"  {episode_id}: {exc}; waiting for the stack (attempt {attempt}/{self.retries + 1})")
                 if attempt > self.retries:
                     raise RunError(f"{episode_id}: {exc}; gave up after {attempt} attempts") from None
                 waited += self.wait_for_stack(f"{episode_id}: {exc}")
+                self._cancel_interrupted()
                 continue
             row.update({"attempts": attempt, "interruptions": interruptions, "waited_for_stack_s": round(waited, 3)})
             return row
         raise AssertionError("unreachable")
 
-    def _attempt(self, episode_id: str, options: PlannerOptions) -> dict[str, Any]:
+    def _cancel_interrupted(self) -> None:
+        """End the interrupted attempt's goal (when its planner survived, a router outage or a simulator
+        restart), so that perception and mapping drop it before the re-run's first frame: with the old
+        goal of the same episode still active they answer that frame at once, and its map state reaches
+        the planner before the new goal is parsed, which drops it (the loop then waits for a re-send)."""
+        goal_id, self._goal_id = self._goal_id, None
+        if goal_id is None:
+            return
+        try:
+            self._http.delete(f"{self.ep.planner_url}/goals/{goal_id}", timeout=10.0)
+        except httpx.HTTPError:
+            pass
+
+    def _attempt(self, episode_id: str, options: PlannerOptions, rerun: bool = False) -> dict[str, Any]:
         from services.common.messages import EpisodeState
 
         while self._results.get_nowait() is not None:   # stale results of earlier episodes
             pass
         while self._status.get_nowait() is not None:
             pass
-        self._owners_seen = {s for s in EPISODE_OWNERS if s in self.services_alive()}
+        self._goal_id = None
+        if not self._bus.connected():     # the router is down (between two episodes): wait for the bus first
+            self._expect_back = set(self._seen_at_start)
+            raise Interrupted("router lost before the start (the runner's bus has no router)")
+        self._seen_at_start = self.services_alive()
+        self._owners_seen = {s for s in EPISODE_OWNERS if s in self._seen_at_start}
         t0 = time.monotonic()
         try:
             r = self._http.post(f"{self.ep.sim_url}/episodes/{episode_id}/start", json={"robot": self.robot})
@@ -289,7 +312,7 @@ class EpisodeRunner:
             raise Interrupted(f"POST /goals answered {g.status_code}: {g.text[:200]}")
         if g.status_code != 201:
             raise RunError(f"POST /goals for {episode_id}: {g.status_code} {g.text[:300]}")
-        goal_id = g.json()["goal_id"]
+        goal_id = self._goal_id = g.json()["goal_id"]
         max_steps = int(info.get("max_steps", 500))
         budget = max(self.min_episode_s, max_steps * self.step_budget_s)
         result = None
@@ -297,6 +320,12 @@ class EpisodeRunner:
         degraded_s, spells, resent, missing_seen = 0.0, 0, 0, set()
         last_step, last_progress = -1, time.monotonic()
         resume_check: float | None = None
+        if rerun:
+            # A re-run's first frame can still meet the interrupted attempt's state (a restarted planner
+            # leaves its goal active in perception and mapping, which then answer the frame before the new
+            # goal is parsed): re-send it soon, as after a resume, until a step past 0 (the goal's first
+            # status already says step 0).
+            last_step, resume_check = 0, time.monotonic() + self.resume_retry_s
         resume_tries = 0
 
         def paused_s(now: float) -> float:     # time spent degraded does not count against the budget
@@ -327,7 +356,14 @@ class EpisodeRunner:
             alive = self.services_alive()
             lost = [s for s in self._owners_seen if s not in alive]
             if lost:
-                raise Interrupted(f"{' and '.join(lost)} lost during {episode_id} (step {max(last_step, 0)})")
+                where = f"during {episode_id} (step {max(last_step, 0)})"
+                if not self._bus.connected() or not (self._seen_at_start & alive):
+                    # Every token went at once: the router (or the runner's link to it) went, not the
+                    # services. They reconnect on their own; re-run once all of them are back, so the new
+                    # attempt does not start while mapping or perception are still reconnecting.
+                    self._expect_back = set(self._seen_at_start)
+                    raise Interrupted(f"router lost {where}: every liveliness token vanished at once")
+                raise Interrupted(f"{' and '.join(lost)} lost {where}")
             if degraded_since is not None:
                 continue
             if (resume_check is not None and now >= resume_check) or now - last_progress >= self.stall_s:

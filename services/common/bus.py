@@ -71,6 +71,9 @@ class BusSettings(BaseSettings):
     multicast: bool = Field(default=False, description="Multicast scouting (off: containers have none)")
     config_file: str | None = Field(default=None, description="A Zenoh JSON5 config file; fields above override")
     connect_timeout_s: float = Field(default=10.0, gt=0, description="How long to retry the first connect, s")
+    reconnect_max_s: float = Field(default=0.5, gt=0, le=60, description=(
+        "Longest wait between two tries to (re)connect to the router, s (from 0.1 s, doubling). Zenoh's own "
+        "default waits 1, 2, then 4 s, so a router back after 3.1 s was rejoined only after 7 s"))
     advanced: bool = Field(default=True, description=(
         "Publish and subscribe through zenoh.ext's advanced publisher/subscriber: a late or restarted "
         "subscriber gets each publisher's newest sample, and reliable samples lost on the way (a router "
@@ -94,6 +97,10 @@ class BusSettings(BaseSettings):
         conf.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.mode == "client":
             conf.insert_json5("connect/timeout_ms", json.dumps(int(self.connect_timeout_s * 1000)))
+        if self.mode != "router":      # how soon a lost router (restarted) is tried again
+            top = max(1, int(self.reconnect_max_s * 1000))
+            conf.insert_json5("connect/retry", json.dumps({"period_init_ms": min(100, top), "period_max_ms": top,
+                                                           "period_increase_factor": 2}))
         conf.insert_json5("listen/endpoints", json.dumps(self.listen))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         conf.insert_json5("scouting/gossip/enabled", json.dumps(self.mode == "router" or self.multicast))

@@ -27,10 +27,11 @@ from bench.closed_loop import Endpoints, read_results, run
 from contextnav.launcher import Launcher, free_port_offset, stack_ports
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
-from services.common.keys import Keys
+from services.common.keys import Keys, all_alive, parse_alive
 
 pytestmark = [pytest.mark.timeout(420), pytest.mark.slow]
 
+SERVICES = {"sim", "llm_parser", "perception", "mapping", "planner"}
 SMALL = {"CNAV_SIM_WIDTH_PX": "160", "CNAV_SIM_HEIGHT_PX": "120", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_N": "1",
          "CNAV_SIM_SEED": "0", "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
 
@@ -61,6 +62,7 @@ class Actions:
         self.repeats = 0
         self._lock = threading.Lock()
         self._sub = self.bus.subscribe(Keys(robot).action, m.Action, maxsize=100_000)
+        self._alive = self.bus.watch_alive(all_alive())
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()
@@ -89,6 +91,9 @@ class Actions:
                     return t, k
             time.sleep(0.02)
         return None
+
+    def services_alive(self) -> set[str]:
+        return {parse_alive(k)[1] for k in self._alive.alive()}
 
     def close(self) -> None:
         self._stop.set()
@@ -139,10 +144,11 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
         hit = watch.wait(lambda t, k: k[1] == ids[1] and k[2] >= 4, 240)
         assert hit is not None, logs(run_dir)
         victim = ids[1]
-        restarts = launcher.restarts()["router"]
+        restarts = launcher.restarts()
+        assert watch.services_alive() >= SERVICES, watch.services_alive()
         t_kill = time.time()
         os.kill(pid_of(launcher, "router"), 9)
-        wait_restarted(launcher, "router", restarts)
+        wait_restarted(launcher, "router", restarts["router"])
         t_router = time.time()
         nxt = watch.wait(lambda t, k: t > t_kill, 120)
         assert nxt is not None, "no action after the router restart: " + logs(run_dir)
@@ -155,6 +161,7 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
         assert victim in {r["episode_id"] for r in read_results(out)}, logs(run_dir)
         runner.join(180)
         assert not runner.is_alive(), "the run did not finish after the router came back: " + logs(run_dir)
+        tokens_after = watch.services_alive()
     finally:
         watch.close()
     wall = time.monotonic() - t0
@@ -162,10 +169,71 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
     counts = Counter(r["episode_id"] for r in rows)
     assert sorted(counts) == sorted(ids) and set(counts.values()) == {1}, (counts, box.get("s"))
     assert box["s"]["errors"] == [] and box["s"]["episodes"] == 3, box.get("s")
+    # Every service reconnected on its own: only the router was restarted, each one's bus check passes
+    # and its token is back.
+    assert {k: v - restarts[k] for k, v in launcher.restarts().items()} == \
+        {k: int(k == "router") for k in restarts}, launcher.restarts()
+    for name, url in launcher.stack.urls().items():
+        health = httpx.get(f"{url}/health", timeout=5).json()
+        assert health["checks"]["bus"] is True, (name, health)
+    assert tokens_after >= SERVICES, tokens_after
     row = next(r for r in rows if r["episode_id"] == victim)
+    assert row["attempts"] == 2 and row["interruptions"][0].startswith("router lost"), row["interruptions"]
+    # The re-run began on a whole stack: no degraded spell, no map restart.
+    assert (row["degraded_spells"], row["map_restarts"]) == (0, 0), row
     print(f"\nrouter kill -9 during {victim}: router back after {t_router - t_kill:.2f} s; next action "
           f"({next_eid} step {next_step}) {t_next - t_kill:.2f} s after the kill; {victim} written "
           f"{t_victim_done - t_kill:.1f} s after the kill (attempts {row['attempts']}, interruptions "
           f"{row['interruptions']}, waited {row['waited_for_stack_s']:.1f} s, degraded spells "
           f"{row['degraded_spells']}, frames re-sent {row['frames_resent']}); cached actions fetched again "
           f"{watch.repeats}; 3 rows, each once; wall {wall:.1f} s")
+
+
+def test_kill_sim_mid_episode_of_a_generated_split_is_rerun_and_scored_once(stack, tmp_path: Path) -> None:
+    launcher, ep, run_dir = stack
+    ids = generate(ep, "sim-kill", 2, 30)
+    assert (run_dir / "sim-episodes" / "sim-kill.json.gz").is_file()
+    robot = "fault-sim"
+    watch = Actions(ep, robot)
+    out = tmp_path / "results.jsonl"
+    box: dict[str, Any] = {}
+    runner = threading.Thread(target=lambda: box.update(s=run("sim-kill", 2, 0, "contextnav", [], out, ep,
+                                                              robot=robot, log=print)))
+    t0 = time.monotonic()
+    runner.start()
+    try:
+        victim = ids[0]
+        hit = watch.wait(lambda t, k: k[1] == victim and k[2] >= 4, 240)
+        assert hit is not None, logs(run_dir)
+        restarts = launcher.restarts()["sim"]
+        t_kill = time.time()
+        os.kill(pid_of(launcher, "sim"), 9)
+        wait_restarted(launcher, "sim", restarts)
+        # The re-run: the victim's step 0 under a new goal, after the kill.
+        old_goal = hit[1][0]
+        rerun = watch.wait(lambda t, k: t > t_kill and k[1] == victim and k[0] != old_goal, 180)
+        assert rerun is not None, "the interrupted episode was not re-run: " + logs(run_dir)
+        t_rerun = rerun[0]
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and victim not in {r["episode_id"] for r in read_results(out)}:
+            time.sleep(0.05)
+        t_done = time.time()
+        runner.join(180)
+        assert not runner.is_alive(), "the run did not finish after the simulator came back: " + logs(run_dir)
+    finally:
+        watch.close()
+    wall = time.monotonic() - t0
+    rows = read_results(out)
+    counts = Counter(r["episode_id"] for r in rows)
+    assert sorted(counts) == sorted(ids) and set(counts.values()) == {1}, (counts, box.get("s"))
+    assert box["s"]["errors"] == [] and box["s"]["episodes"] == 2, box.get("s")
+    row = next(r for r in rows if r["episode_id"] == victim)
+    assert row["attempts"] == 2 and "sim lost" in row["interruptions"][0], row["interruptions"]
+    # The restarted simulator has the generated split again, the same episodes in the same order.
+    listed = httpx.get(f"{ep.sim_url}/episodes", params={"split": "sim-kill"}, timeout=10).json()["episodes"]
+    assert [e["episode_id"] for e in listed] == ids
+    assert "sets" in httpx.get(f"{ep.sim_url}/health", timeout=5).json()["details"]["episode_store"]
+    print(f"\nsim kill -9 during {victim} (generated split): re-run's first action {t_rerun - t_kill:.1f} s after "
+          f"the kill (waited {row['waited_for_stack_s']:.1f} s for the simulator); {victim} written "
+          f"{t_done - t_kill:.1f} s after the kill, {row['outcome']} after {row['steps']} steps; 2 rows, each "
+          f"once; wall {wall:.1f} s")
