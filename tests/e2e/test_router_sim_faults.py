@@ -14,6 +14,7 @@ serves both tests; tiny generated splits with short ``max_steps`` keep them shor
 from __future__ import annotations
 
 import os
+import socket
 import threading
 import time
 from collections import Counter
@@ -101,6 +102,12 @@ class Actions:
         self.bus.close()
 
 
+def port_open(port: int) -> bool:
+    with socket.socket() as sock:
+        sock.settimeout(0.2)
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
 def pid_of(launcher: Launcher, name: str) -> int:
     return next(p.pid for p in launcher.stack.procs if p.name == name)
 
@@ -149,7 +156,16 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
         t_kill = time.time()
         os.kill(pid_of(launcher, "router"), 9)
         wait_restarted(launcher, "router", restarts["router"])
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not port_open(launcher.zenoh_port):
+            time.sleep(0.01)
         t_router = time.time()
+        assert port_open(launcher.zenoh_port), "the restarted router does not listen: " + logs(run_dir)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not watch.services_alive() >= SERVICES:
+            time.sleep(0.01)
+        t_tokens = time.time()
+        assert watch.services_alive() >= SERVICES, f"not back: {SERVICES - watch.services_alive()}: " + logs(run_dir)
         nxt = watch.wait(lambda t, k: t > t_kill, 120)
         assert nxt is not None, "no action after the router restart: " + logs(run_dir)
         t_next, (_, next_eid, next_step) = nxt
@@ -181,8 +197,9 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
     assert row["attempts"] == 2 and row["interruptions"][0].startswith("router lost"), row["interruptions"]
     # The re-run began on a whole stack: no degraded spell, no map restart.
     assert (row["degraded_spells"], row["map_restarts"]) == (0, 0), row
-    print(f"\nrouter kill -9 during {victim}: router back after {t_router - t_kill:.2f} s; next action "
-          f"({next_eid} step {next_step}) {t_next - t_kill:.2f} s after the kill; {victim} written "
+    print(f"\nrouter kill -9 during {victim}: router listening again {t_router - t_kill:.2f} s after the kill, "
+          f"every service's token back {t_tokens - t_kill:.2f} s; next action "
+          f"({next_eid} step {next_step}) {t_next - t_kill:.2f} s; {victim} written "
           f"{t_victim_done - t_kill:.1f} s after the kill (attempts {row['attempts']}, interruptions "
           f"{row['interruptions']}, waited {row['waited_for_stack_s']:.1f} s, degraded spells "
           f"{row['degraded_spells']}, frames re-sent {row['frames_resent']}); cached actions fetched again "
