@@ -12,6 +12,9 @@ ablation) configuration are skipped.
 Faults (docs/reliability.md): the runner watches the liveliness tokens of the planner and the simulator;
 when either is lost mid-episode (its goal or episode state is gone with it) it waits for the service to
 come back and runs the episode again from its start, so each finished episode is written exactly once.
+A router outage (every token gone at once) is told apart: the re-run waits for every service seen before.
+Before a re-run the interrupted attempt's goal is cancelled, and the re-run's first frame is re-sent soon
+when no step follows (perception and mapping may still hold the interrupted attempt's state).
 When the planner reports ``degraded`` and then resumes (a perception or mapping restart), the runner asks
 the simulator to publish the current frame again (the restarted service missed it, and the lock-step loop
 would otherwise wait forever); it does the same after ``stall_s`` without progress.

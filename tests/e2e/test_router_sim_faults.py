@@ -169,6 +169,11 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
         nxt = watch.wait(lambda t, k: t > t_kill, 120)
         assert nxt is not None, "no action after the router restart: " + logs(run_dir)
         t_next, (_, next_eid, next_step) = nxt
+        # The re-run: the victim under a new goal (the old one may act once more on what the outage held
+        # back, until the runner cancels it).
+        rerun = watch.wait(lambda t, k: t > t_kill and k[1] == victim and k[0] != hit[1][0], 120)
+        assert rerun is not None, "the interrupted episode was not re-run: " + logs(run_dir)
+        t_rerun = rerun[0]
         # The victim's end: its row in the results file.
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline and victim not in {r["episode_id"] for r in read_results(out)}:
@@ -199,7 +204,8 @@ def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stac
     assert (row["degraded_spells"], row["map_restarts"]) == (0, 0), row
     print(f"\nrouter kill -9 during {victim}: router listening again {t_router - t_kill:.2f} s after the kill, "
           f"every service's token back {t_tokens - t_kill:.2f} s; next action "
-          f"({next_eid} step {next_step}) {t_next - t_kill:.2f} s; {victim} written "
+          f"({next_eid} step {next_step}) {t_next - t_kill:.2f} s; the re-run's first action "
+          f"{t_rerun - t_kill:.2f} s; {victim} written "
           f"{t_victim_done - t_kill:.1f} s after the kill (attempts {row['attempts']}, interruptions "
           f"{row['interruptions']}, waited {row['waited_for_stack_s']:.1f} s, degraded spells "
           f"{row['degraded_spells']}, frames re-sent {row['frames_resent']}); cached actions fetched again "
