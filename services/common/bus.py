@@ -114,6 +114,17 @@ def _parse_env_list(value: str) -> list[str]:
     return [v.strip() for v in value.split(",") if v.strip()]
 
 
+def _undeclare(*resources: Any) -> None:
+    """Undeclare each Zenoh resource given (None skipped), in order; one already gone is no error."""
+    for res in resources:
+        if res is None:
+            continue
+        try:
+            res.undeclare()
+        except zenoh.ZError:
+            pass
+
+
 class BusError(RuntimeError):
     """A bus operation that failed (no reply, an error reply, a closed session)."""
 
@@ -202,13 +213,7 @@ class Publisher:
         return self._matched.wait(timeout_s)
 
     def close(self) -> None:
-        for res in (self._listener, self._adv, self._plain):
-            if res is None:
-                continue
-            try:
-                res.undeclare()
-            except zenoh.ZError:
-                pass
+        _undeclare(self._listener, self._adv, self._plain)
 
 
 class _QueuedSamples:
@@ -312,13 +317,7 @@ class _QueuedSamples:
         return len(self._q)
 
     def close(self) -> None:
-        for res in (self._miss_listener, self._sub):
-            if res is None:
-                continue
-            try:
-                res.undeclare()
-            except zenoh.ZError:
-                pass
+        _undeclare(self._miss_listener, self._sub)
 
 
 class RawSubscription(_QueuedSamples):

@@ -386,14 +386,21 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
                           intrinsic_text=ep.intrinsic_text, extrinsic_text=ep.extrinsic_text, split=ep.split,
                           max_steps=ep.max_steps, success_radius_m=ep.success_radius_m)
 
-    @app.post("/episodes/{episode_id}/frame", response_model=FrameReply, dependencies=[Depends(require_token)])
-    def republish(episode_id: str, robot: str | None = None) -> FrameReply:
+    def session_or(status: int, episode_id: str, robot: str | None) -> tuple[SimService, RobotSession]:
+        """The robot's session of ``episode_id``, else HTTP ``status`` naming the robot."""
         episode_or_404(episode_id)
         r = robot_or_422(robot)
         service = svc()
         s = service.sim.sessions.get(r)
         if s is None or s.episode.episode_id != episode_id:
-            raise HTTPException(409, detail=f"robot: {r!r} is not running episode {episode_id!r}")
+            what = "is not running" if status == 409 else "is not running or has not run"
+            raise HTTPException(status, detail=f"robot: {r!r} {what} episode {episode_id!r}")
+        return service, s
+
+    @app.post("/episodes/{episode_id}/frame", response_model=FrameReply, dependencies=[Depends(require_token)])
+    def republish(episode_id: str, robot: str | None = None) -> FrameReply:
+        service, s = session_or(409, episode_id, robot)
+        r = s.robot
         if s.done:
             service.publish_result(s.result)  # type: ignore[arg-type]
         else:
@@ -402,12 +409,7 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
 
     @app.get("/episodes/{episode_id}/truth", response_model=EpisodeTruthReply)
     def truth(episode_id: str, robot: str | None = None) -> EpisodeTruthReply:
-        episode_or_404(episode_id)
-        r = robot_or_422(robot)
-        service = svc()
-        s = service.sim.sessions.get(r)
-        if s is None or s.episode.episode_id != episode_id:
-            raise HTTPException(404, detail=f"robot: {r!r} is not running or has not run episode {episode_id!r}")
+        service, s = session_or(404, episode_id, robot)
         with service.sim.lock:
             return EpisodeTruthReply(**s.truth())
 
