@@ -67,6 +67,36 @@ def colour_in_text(text: str) -> str | None:
     return None
 
 
+def colours_in_text(text: str | None) -> list[str]:
+    """Every colour word of a value or question, in order, once ("yellow and blue" -> [yellow, blue])."""
+    out: list[str] = []
+    for tok in "".join(ch if ch.isalpha() else " " for ch in (text or "").lower()).split():
+        c = canonical_colour(tok)
+        if c and c not in out:
+            out.append(c)
+    return out
+
+
+def score_colours(stats: ColourStats, asked: list[str], limits: VisibilityLimits | None = None
+                  ) -> tuple[int, list[str]]:
+    """Score 0..15 of "the object is ``asked[0]`` and ``asked[1]`` ...": one colour is :func:`score_colour`;
+    for several, Yes when each covers a visible share (>= 10 %) and together most (>= 60 %) of the
+    object, No when none of them is there (< 5 % each), Unknown between. A two-coloured lamp is mostly
+    its base: asking for its shade's colour alone would say No to the right lamp."""
+    limits = limits or VisibilityLimits()
+    first, warns = score_colour(stats, asked[0], limits)
+    if len(asked) == 1 or warns and first == 6:       # one colour, or not judgeable at all
+        return first, warns
+    fs = [stats.fractions.get(c, 0.0) for c in asked]
+    total = sum(fs)
+    if min(fs) >= 0.10 and total >= 0.60:
+        return min(15, 11 + int(round((total - 0.60) / 0.40 * 4))), []
+    if max(fs) < 0.05:
+        return 2, []
+    return 5 + int(round(min(total, 0.6) / 0.6 * 5)), [
+        f"colours unclear: {', '.join(f'{c} {f:.0%}' for c, f in zip(asked, fs))}"]
+
+
 def exposure_gain(rgb: np.ndarray, percentile: float = 99.0, max_gain: float = 1.6) -> float:
     """White-patch gain that brings the frame's bright end to white, bounded to [1, max_gain]."""
     sub = np.asarray(rgb)[::4, ::4].reshape(-1, 3)
@@ -199,5 +229,9 @@ def score_shape(mask: np.ndarray, asked: str, limits: VisibilityLimits = Visibil
     roundness = 1.0 if corners >= 8 and 0.70 <= rect_fill <= 0.86 else 0.0
     boxy = 1.0 if corners <= 6 and rect_fill >= 0.88 else 0.0
     if kind == "round":
-        return (12, []) if roundness else (3, []) if boxy else (7, ["outline neither clearly round nor boxy"])
+        # A straight-sided outline is a box, or a cylinder seen from the side (a bin, a lamp base): it
+        # cannot say No to "round", only fail to say Yes.
+        return (12, []) if roundness else (6, ["straight-sided outline: a box or a cylinder seen from the "
+                                               "side; answering Unknown"]) if boxy else \
+            (7, ["outline neither clearly round nor boxy"])
     return (12, []) if boxy else (3, []) if roundness else (7, ["outline neither clearly round nor boxy"])

@@ -30,10 +30,9 @@ from services.perception.colors import (
     BOXY_WORDS,
     ROUND_WORDS,
     VisibilityLimits,
-    canonical_colour,
-    colour_in_text,
     colour_stats,
-    score_colour,
+    colours_in_text,
+    score_colours,
     score_shape,
 )
 from services.perception.goals import GoalSpec
@@ -223,7 +222,8 @@ class SimBackend(PerceptionBackend):
 
     def attribute(self, frame: FrameInput, mask: np.ndarray, question: str, atype: AttributeType | None,
                   value: str | None) -> AttributeAnswer:
-        colour = canonical_colour(value) or (colour_in_text(question) if atype in (None, AttributeType.COLOR) else None)
+        colours = colours_in_text(value) or (colours_in_text(question) if atype in (None, AttributeType.COLOR) else [])
+        colour = colours[0] if colours else None
         limits = self.limits.for_image(*frame.rgb.shape[:2])
         if atype is AttributeType.SHAPE or (colour is None and (value or "").lower() in ROUND_WORDS | BOXY_WORDS):
             score, warns = score_shape(mask, value or question, limits, self.s.vqa_border_px)
@@ -231,5 +231,5 @@ class SimBackend(PerceptionBackend):
         if colour is None:
             return AttributeAnswer(7, [f"no colour named in value {value!r} or the question; answering Unknown"])
         stats = colour_stats(frame.rgb, mask, self.s.vqa_border_px)
-        score, warns = score_colour(stats, colour, limits)
+        score, warns = score_colours(stats, colours, limits)
         return AttributeAnswer(score, warns)

@@ -187,3 +187,33 @@ def test_an_object_answers_to_every_name_the_simulator_gives_it(sim_backend):
     assert got == {"lamp"}
     box = sim_backend().confirm(_frame(scene), scene.ids == 1, "sideboard")
     assert box.probability >= 0.9
+
+
+def test_shape_from_the_outline_never_calls_a_side_view_not_round(sim_backend):
+    """A cylinder seen from the side has a straight-sided outline, like a box: 'round?' is Unknown
+    there, never No; 'rectangular?' is Yes, and an elliptical outline is round."""
+    from services.common.messages import AttributeType, Verdict, verdict_of_score
+
+    be = sim_backend()
+    box = make_scene([("trash can", "gray", (200, 150, 300, 330))])
+    disc = make_scene([("table", "brown", (150, 150, 450, 330))], round_ids={1})
+    v = lambda sc, word: verdict_of_score(be.attribute(_frame(sc), sc.ids == 1, f"Is it {word}?",  # noqa: E731
+                                                       AttributeType.SHAPE, word).score_0_15)
+    assert v(box, "round") is Verdict.UNKNOWN and v(box, "rectangular") is Verdict.YES
+    assert v(disc, "round") is Verdict.YES and v(disc, "rectangular") is Verdict.NO
+
+
+def test_a_two_coloured_question_asks_for_both_colours(sim_backend):
+    """'Is the lamp yellow and blue?' of a blue lamp with a yellow shade (a quarter of it) is Yes; of a
+    red lamp, No; the old reading took the first colour alone and said No to the right lamp."""
+    from services.common.messages import AttributeType, Verdict, verdict_of_score
+
+    be = sim_backend()
+    lamp = make_scene([("lamp", "blue", (200, 160, 300, 400)), ("lamp", "yellow", (200, 100, 300, 160))])
+    mask = (lamp.ids == 1) | (lamp.ids == 2)
+    v = lambda sc, m, q: verdict_of_score(be.attribute(_frame(sc), m, q, AttributeType.COLOR,  # noqa: E731
+                                                       q.split("is it ")[-1].rstrip("?")).score_0_15)
+    assert v(lamp, mask, "is it yellow and blue?") is Verdict.YES
+    red = make_scene([("lamp", "red", (200, 100, 300, 400))])
+    assert v(red, red.ids == 1, "is it yellow and blue?") is Verdict.NO
+    assert v(lamp, mask, "is it yellow?") is not Verdict.YES          # one colour still means mostly that
