@@ -28,17 +28,14 @@ def test_dev_set_is_large_and_varied() -> None:
     assert len({r["id"] for r in rows}) == len(rows)
 
 
-@pytest.mark.parametrize("name, floors", [
-    # Floors reached (dev: 1.0 / 1.0 / 1.0; hold-out: 0.98 / 1.0 / 1.0), with a little slack.
-    ("captions.jsonl", {"relation_f1": 0.97, "context_f1": 0.97, "color_accuracy": 0.97}),
-    ("holdout.jsonl", {"relation_f1": 0.93, "context_f1": 0.95, "color_accuracy": 0.95}),
-])
-def test_scores_reach_floor(name: str, floors: dict[str, float]) -> None:
-    rows = load_rows(DATA / name)
+def test_every_dev_row_parses_to_its_annotation() -> None:
+    # The rules backend is written against the dev set, and each row's annotation is the parse it must
+    # give: any difference is a regression (listed). The hold-out set measures generalisation; it has no
+    # definitional target, so its scores are reported by `contextnav bench parser`, not floored here.
+    rows = load_rows(DATA / "captions.jsonl")
     s = score((r, P.parse(_goal(r))) for r in rows)
-    summary = s.summary()
-    for key, floor in floors.items():
-        assert summary[key] >= floor, (key, summary, s.errors[:10])
+    assert s.errors == [], s.errors[:10]
+    assert s.summary()["relation_f1"] == 1.0
 
 
 def test_scorer_counts_errors() -> None:
@@ -52,7 +49,8 @@ def test_scorer_counts_errors() -> None:
 
 @pytest.mark.timeout(120)
 def test_sim_captions_parse_back_to_ground_truth() -> None:
-    sim = pytest.importorskip("services.sim.episodes", reason="the simulator's episode generator is not present")
+    from services.sim import episodes as sim
+
     tp = fp = fn = 0
     misses = []
     for split in sim.SPLITS:

@@ -21,7 +21,7 @@ from services.common.messages import CameraInfo, Detection, Detections, Frame, P
 from services.mapping.mapper import Mapper, prepare_frame
 from services.mapping.settings import MapParams
 
-sim_scene = pytest.importorskip("services.sim.scene", reason="the embedded simulator is not importable")
+from services.sim import scene as sim_scene
 from services.sim.render import CameraSpec, Renderer
 
 pytestmark = pytest.mark.timeout(300)

@@ -12,7 +12,6 @@ from services.perception.colors import NEIGHBOURS, REFERENCE_RGB
 from services.perception.goals import GoalSpec
 from services.perception.masks import border_fraction, erode
 
-pytest.importorskip("open3d", reason="services.sim renders with open3d")
 pytestmark = pytest.mark.timeout(240)
 N_FRAMES = 48
 

@@ -145,7 +145,9 @@ def test_stopping_at_a_distractor(episodes) -> None:
             res = sim.results[(ep.episode_id, "r0")]
             assert res.outcome is Outcome.DISTRACTOR and not res.success
             return
-    pytest.skip("no reachable distractor with a separate view region in these episodes")
+    # The fixture episodes are seeded: if none has such a distractor the only end-to-end distractor
+    # check would silently not run, so that is a failure of the fixture, not a skip.
+    pytest.fail("no reachable distractor with a separate view region in these episodes")
 
 
 def test_actions_out_of_step_are_dropped(episodes) -> None:

@@ -1,0 +1,38 @@
+"""Suite-wide rule: under ``CI`` (set and not ``0``/``false``) a skipped test is a failed test.
+
+The only skips left in this suite are for things ``make test`` (dev dependencies, llama-cpp-python and the
+SmolLM2 GGUF) or ``.ci/run`` (Debian's chromium) installs. On a developer's
+machine without them a skip with its reason is the honest answer; in CI their absence is a broken
+install, and a quiet skip would hide the tests behind it. Code of this repository is imported directly,
+never through ``importorskip``, so an import error there fails instead of skipping.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+
+def _ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def _reason(longrepr: object) -> str:
+    # A skip's longrepr is (file, line, "Skipped: reason"); anything else is shown as it is.
+    return longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+
+
+def _fail_skip(report: pytest.TestReport) -> None:
+    report.outcome = "failed"
+    report.longrepr = (f"skipped under CI={os.environ.get('CI')!r}, which is a failure there: "
+                       f"{_reason(report.longrepr)}")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> object:
+    outcome = yield
+    report = outcome.get_result()
+    if _ci() and report.skipped and not hasattr(report, "wasxfail"):
+        _fail_skip(report)
+

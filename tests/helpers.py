@@ -1,0 +1,55 @@
+"""Handshakes for tests: wait for a condition with a deadline that fails the test, never sleep and hope.
+
+A test that sleeps "long enough" for a message to arrive passes on an idle machine and fails (or, worse,
+passes without checking anything) on a loaded one. These helpers poll a condition the test can observe
+(a count, a state, a match) and raise ``AssertionError`` with the last value seen when the deadline passes.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, TypeVar
+
+import zenoh
+
+T = TypeVar("T")
+
+
+def eventually(probe: Callable[[], T], what: str, timeout_s: float = 10.0, every_s: float = 0.02) -> T:
+    """Call ``probe`` until it returns something truthy and return that; fail after ``timeout_s``.
+
+    ``what`` names the awaited condition in the failure message, with the last value ``probe`` gave."""
+    deadline = time.monotonic() + timeout_s
+    last: Any = None
+    while True:
+        last = probe()
+        if last:
+            return last
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"{what}: not within {timeout_s:.1f} s (last: {last!r})")
+        time.sleep(every_s)
+
+
+def received_until(sub: Any, done: Callable[[list[Any]], bool], what: str, timeout_s: float = 10.0) -> list[Any]:
+    """Messages read from ``sub`` (a bus Subscription) until ``done(messages so far)`` holds; fail after
+    ``timeout_s``. Returns the decoded messages in arrival order."""
+    got: list[Any] = []
+    deadline = time.monotonic() + timeout_s
+    while not done(got):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError(f"{what}: not within {timeout_s:.1f} s (got {len(got)}: {got[-3:]!r})")
+        r = sub.get(timeout_s=min(left, 0.1))
+        if r is not None:
+            got.append(r.msg)
+    return got
+
+
+def wait_queryable(session: zenoh.Session, key: str, timeout_s: float = 10.0) -> None:
+    """Wait until a queryable on ``key`` is known to ``session`` (a querier's matching status), so that a
+    query made there from now on reaches it; fail after ``timeout_s``."""
+    querier = session.declare_querier(key)
+    try:
+        eventually(lambda: querier.matching_status.matching, f"a queryable on {key}", timeout_s)
+    finally:
+        querier.undeclare()
