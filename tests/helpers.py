@@ -8,7 +8,8 @@ passes without checking anything) on a loaded one. These helpers poll a conditio
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import zenoh
 

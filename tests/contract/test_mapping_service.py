@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import time
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from services.common.keys import Keys
 from services.common.messages import ActiveGoal, DepthEncoding, MapLayer, MapState, ParsedGoal
 from services.mapping.service import build_app
 from services.mapping.settings import Settings
+from tests.helpers import eventually
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -50,13 +50,14 @@ def test_two_robots_map_states_layers_and_http(stack):
     dpub = {r: bus.publisher(Keys(r).detections, reliable=True) for r in robots}
     gpub = {r: bus.publisher(Keys(r).goal, reliable=True) for r in robots}
     for p in [*fpub.values(), *dpub.values(), *gpub.values()]:
-        assert p.wait_matched(10)
-    time.sleep(0.3)
+        assert p.wait_matched(10)      # the service's subscriptions have reached this session
     b, views = _views(2, 3)
     for r in robots:
         gpub[r].put(ActiveGoal(goal_id=f"g-{r}", episode_id=f"ep-{r}", robot=r,
                                parsed=ParsedGoal(target="bed", caption="the bed")))
-    time.sleep(0.2)
+    # The goals are adopted before the first frame (frames and goals come through separate queues).
+    eventually(lambda: {x["robot"]: x["goal_id"] for x in client.get("/robots").json()["robots"]}
+               == {r: f"g-{r}" for r in robots}, "both goals adopted")
     for fr, arrs, ids in views:
         for r in robots:
             f = fr.model_copy(update={"robot": r, "episode_id": f"ep-{r}"})
@@ -98,7 +99,6 @@ def test_bad_input_is_dropped_and_service_keeps_running(stack):
     states = bus.subscribe(k.map_state, MapState, maxsize=8)
     fpub, dpub = bus.publisher(k.frames), bus.publisher(k.detections)
     assert fpub.wait_matched(10) and dpub.wait_matched(10)
-    time.sleep(0.3)
     b, views = _views(3, 2)
     fr, arrs, ids = views[0]
     fr = fr.model_copy(update={"robot": "r2"})
@@ -109,15 +109,18 @@ def test_bad_input_is_dropped_and_service_keeps_running(stack):
     dets, darrs = make_detections(b, ids, 0, caption="the bed", caption_categories={"bed"}, robot="r2",
                                   episode_id="unknown-episode")
     dpub.put(dets, darrs)
-    time.sleep(0.5)
-    # A good frame and its detections still make a state.
+    # A good frame and its detections still make a state. No pause needed: each publisher's samples
+    # arrive in order and the service handles frames before detections, so the state below comes after
+    # every bad input above was handled.
     fpub.put(fr, arrs)
     dets, darrs = make_detections(b, ids, 0, caption="the bed", caption_categories={"bed"}, robot="r2")
     dpub.put(dets, darrs)
     got = states.get(timeout_s=20)
     assert got is not None and got.msg.step == 0
     desc = {x["robot"]: x for x in client.get("/robots").json()["robots"]}["r2"]
-    assert desc["drops"].get("bad_frame", 0) >= 1 and desc["drops"].get("unknown_episode", 0) >= 1
+    # One of each bad input, one count each: the NaN depth frame, the detections of an unknown episode,
+    # and the garbage payload (rejected by the bus before it reaches a session).
+    assert {k: v for k, v in desc["drops"].items() if v} == {"bad_frame": 1, "unknown_episode": 1}
     metrics = client.get("/metrics").text
     assert "cnav_mapping_dropped_total" in metrics and "cnav_bus_rejected_total" in metrics
-    assert int(client.get("/health").json()["details"]["rejected_on_bus"]) >= 1
+    assert int(client.get("/health").json()["details"]["rejected_on_bus"]) == 1

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import httpx
 import numpy as np
@@ -22,6 +21,7 @@ from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
 from services.planner.service import build_app
 from services.planner.settings import Settings
+from tests.helpers import eventually, received_until, wait_queryable
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -94,18 +94,22 @@ class Robot:
         got = self.action.get(timeout_s=timeout_s)
         return got.msg if got else None
 
-
-def drain(sub) -> list:
-    out = []
-    while (g := sub.get_nowait()) is not None:
-        out.append(g.msg)
-    return out
+    def send_dropped(self, http: TestClient, msg: m.MapState, counter: str) -> None:
+        """Send a state the planner must drop: its ``counter`` goes up by one (proof that it was handled,
+        instead of a wait that passes when the state is merely late) and no action comes of it."""
+        before = http.get("/status").json()["counts"][counter]
+        assert self.pub.wait_matched(5.0)
+        self.pub.put(msg, arrays(), {"navigable": "zlib", "rooms": "zlib", "explored": "zlib"})
+        eventually(lambda: http.get("/status").json()["counts"][counter] == before + 1, f"{counter} + 1")
+        got = self.action.get_nowait()   # an action is published before a state's handling returns
+        assert got is None, got.msg
 
 
 def test_goal_intake_actions_status_and_conflicts(stack) -> None:
     http, bus, calls = stack
     r0 = Robot(bus, "r0")
-    time.sleep(0.3)
+    # No pause for the goal subscription to reach the planner: publish_goal waits for the match and the
+    # planner's publisher caches the goal for a subscriber that comes later.
     r = http.post("/goals", json={"text": "the white dresser next to the bed", "target": "dresser",
                                   "robot": "r0", "episode_id": "ep-a"})
     assert r.status_code == 201, r.text
@@ -123,24 +127,25 @@ def test_goal_intake_actions_status_and_conflicts(stack) -> None:
     a1 = r0.send(state("r0", "ep-a", 1, 1.0, 2.0, math.radians(30)))
     assert a1.step == 1 and a1.action is m.ActionType.TURN_LEFT
     # Duplicates, late states and other episodes are dropped, not acted on.
-    assert r0.send(state("r0", "ep-a", 1, 1.0, 2.0, 0.0), 1.5) is None
-    assert r0.send(state("r0", "ep-other", 5, 1.0, 2.0, 0.0), 1.5) is None
+    r0.send_dropped(http, state("r0", "ep-a", 1, 1.0, 2.0, 0.0), "dropped_late")
+    r0.send_dropped(http, state("r0", "ep-other", 5, 1.0, 2.0, 0.0), "dropped_other_episode")
     # After the look: heads for the frontier at (5.5, 3.5): turn towards it or drive.
     a2 = r0.send(state("r0", "ep-a", 2, 1.0, 2.0, math.radians(60)))
     assert a2.step == 2 and a2.action in (m.ActionType.TURN_RIGHT, m.ActionType.FORWARD)
-    time.sleep(0.3)      # the status of a step follows its action
-    sts = drain(r0.status)
+    # The status of a step follows its action: read until step 2's has come.
+    sts = received_until(r0.status, lambda got: any(s.goal_id == gid and s.step == 2 for s in got),
+                         "the status of step 2")
     assert [s.step for s in sts if s.goal_id == gid][-3:] == [0, 1, 2]
     assert sts[-1].state is m.EpisodeState.EXPLORING
     body = http.get(f"/goals/{gid}").json()
     assert body["state"] == "exploring" and body["steps"] == 3 and body["last_step"] == 2
     st = http.get("/status").json()
-    assert st["robots"]["r0"]["goal_id"] == gid and st["counts"]["dropped_late"] >= 1
-    assert st["counts"]["dropped_other_episode"] >= 1
+    assert st["robots"]["r0"]["goal_id"] == gid and st["counts"]["dropped_late"] == 1
+    assert st["counts"]["dropped_other_episode"] == 1
     # A malformed map state is dropped and counted; the service keeps serving.
     r0.pub.put_raw(b"CNAV\x01garbage")
-    time.sleep(0.3)
-    assert http.get("/status").json()["malformed_map_states"] >= 1
+    eventually(lambda: http.get("/status").json()["malformed_map_states"] >= 1, "the malformed state counted")
+    assert http.get("/status").json()["malformed_map_states"] == 1
     # Replace, then cancel.
     r = http.post("/goals?replace=true", json={"text": "a bed", "robot": "r0", "episode_id": "ep-b"})
     assert r.status_code == 201
@@ -148,9 +153,9 @@ def test_goal_intake_actions_status_and_conflicts(stack) -> None:
     assert http.get(f"/goals/{gid}").json()["state"] == "cancelled"
     r = http.delete(f"/goals/{gid2}")
     assert r.status_code == 200 and r.json()["state"] == "cancelled"
-    ends = [g.msg for g in iter(lambda: r0.goal.get(timeout_s=1.0), None)]
-    assert any(g.goal_id == gid2 and not g.active for g in ends)
-    assert r0.send(state("r0", "ep-b", 0, 1.0, 2.0, 0.0), 1.5) is None    # cancelled: no actions
+    received_until(r0.goal, lambda got: any(g.goal_id == gid2 and not g.active for g in got),
+                   "the cancelled goal's end")
+    r0.send_dropped(http, state("r0", "ep-b", 0, 1.0, 2.0, 0.0), "dropped_no_goal")   # cancelled: no actions
     assert http.get("/goals/nope").status_code == 404
 
 
@@ -176,7 +181,7 @@ def test_verifies_with_vqa_approaches_and_stops(stack) -> None:
         return m.VQAReply(kind=req.kind, score_0_15=13, verdict=m.Verdict.YES, backend="test"), None
 
     bus.queryable(Keys("r1").vqa, m.VQARequest, answer)
-    time.sleep(0.3)
+    wait_queryable(http.app.state.bus.session, Keys("r1").vqa)   # the planner's session can reach it
     r = http.post("/goals", json={"parsed": GOAL.model_dump(mode="json"), "robot": "r1", "episode_id": "ep-v",
                                   "options": {"exploration": "nearest"}})
     assert r.status_code == 201, r.text
@@ -210,10 +215,8 @@ def test_verifies_with_vqa_approaches_and_stops(stack) -> None:
     r1.result.put(m.EpisodeResult(episode_id="ep-v", robot="r1", success=True, spl=0.9, outcome="success",
                                   steps=len(actions), path_length_m=3.0, geodesic_start_m=2.7, final_distance_m=0.1,
                                   success_radius_m=0.25, max_steps=500))
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and http.get(f"/goals/{gid}").json()["state"] != "succeeded":
-        time.sleep(0.1)
-    body = http.get(f"/goals/{gid}").json()
+    body = eventually(lambda: (b := http.get(f"/goals/{gid}").json())["state"] == "succeeded" and b,
+                      "the goal closed by the result")
     assert body["state"] == "succeeded" and body["result"]["outcome"] == "success"
 
 

@@ -92,23 +92,23 @@ def test_trajectory_of_a_walked_episode(stack) -> None:
     frames = bus.subscribe(k.frames, Frame, maxsize=16, drop_oldest=True)
     results = bus.subscribe(k.episode, EpisodeResult, maxsize=4)
     actions = bus.publisher(k.action, reliable=True)
-    time.sleep(0.3)
+    assert actions.wait_matched(5.0)      # the sim's action subscription has reached this session
     r = client.post(f"/episodes/{ep_id}/start", json={"robot": robot})
     assert r.status_code == 200
     t = client.get(f"/episodes/{ep_id}/trajectory", params={"robot": robot}).json()
     assert t["done"] is False and len(t["points_xy_m"]) == 1
     start_xy = t["points_xy_m"][0]
-    assert actions.wait_matched(5.0)
     plan = [ActionType.TURN_LEFT] * 12 + [ActionType.FORWARD] * 6
     for step, a in enumerate([*plan, ActionType.STOP], start=1):
         actions.put(Action(episode_id=ep_id, step=step - 1, robot=robot, action=a))
         if a is ActionType.STOP:
             break
         deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:    # lock-step: wait for the frame of the next step
+        while True:    # lock-step: the frame of the next step, or the test fails
             got = frames.get(timeout_s=0.5)
             if got is not None and got.msg.step == step:
                 break
+            assert time.monotonic() < deadline, f"no frame of step {step} within 10 s"
             if got is None:
                 client.post(f"/episodes/{ep_id}/frame", params={"robot": robot})
     res = results.get(timeout_s=10.0)

@@ -70,7 +70,10 @@ def test_lock_step_episode_over_the_bus(stack) -> None:
     truth = bus.subscribe(k.sim_truth, SimTruth, maxsize=16, drop_oldest=True)
     results = bus.subscribe(k.episode, EpisodeResult, maxsize=4)
     actions = bus.publisher(k.action, reliable=True)
-    time.sleep(0.3)
+    other = bus.publisher(Keys("r8").action, reliable=True)
+    # The sim's action subscription has reached this session. No wait for our subscriptions: the sim's
+    # frame publishers cache their newest sample, and ours fetch it when they discover them.
+    assert actions.wait_matched(5.0) and other.wait_matched(5.0)
     r = client.post(f"/episodes/{ep.episode_id}/start", json={"robot": robot})
     assert r.status_code == 200
     body = r.json()
@@ -82,29 +85,33 @@ def test_lock_step_episode_over_the_bus(stack) -> None:
     assert (f0.msg.pose.x_m, f0.msg.pose.y_m) == pytest.approx((ep.start.x_m, ep.start.y_m))
     t0 = truth.get(timeout_s=5.0)
     assert t0 is not None and t0.arrays["instance_ids"].shape == (72, 96)
-    assert actions.wait_matched(5.0)
     actions.put(Action(episode_id=ep.episode_id, step=0, robot=robot, action=ActionType.TURN_LEFT))
     f1 = _frame(client, bus, frames, ep.episode_id, robot, 1)
     assert f1.msg.pose.yaw_rad != pytest.approx(f0.msg.pose.yaw_rad)
-    # A duplicate of step 0 and an action for another robot's namespace are dropped, not applied.
+    # A duplicate of step 0, and this robot's current action sent on another robot's key, are dropped,
+    # not applied: were either applied, the episode would be over before the STOP (steps != 2).
     actions.put(Action(episode_id=ep.episode_id, step=0, robot=robot, action=ActionType.FORWARD))
-    actions.put(Action(episode_id=ep.episode_id, step=1, robot=robot, action=ActionType.STOP))
+    other.put(Action(episode_id=ep.episode_id, step=1, robot=robot, action=ActionType.STOP))
+    actions.put(Action(episode_id=ep.episode_id, step=1, robot=robot, action=ActionType.FORWARD))
+    f2 = _frame(client, bus, frames, ep.episode_id, robot, 2)
+    assert f2.msg.pose.yaw_rad == pytest.approx(f1.msg.pose.yaw_rad)     # the FORWARD, not the STOP
+    actions.put(Action(episode_id=ep.episode_id, step=2, robot=robot, action=ActionType.STOP))
     res = results.get(timeout_s=10.0)
-    assert res is not None and res.msg.episode_id == ep.episode_id and res.msg.steps == 2
+    assert res is not None and res.msg.episode_id == ep.episode_id and res.msg.steps == 3
     assert res.msg.outcome.value in ("off-target", "distractor", "success")
     r = client.get(f"/episodes/{ep.episode_id}/result", params={"robot": robot})
-    assert r.status_code == 200 and r.json()["steps"] == 2
+    assert r.status_code == 200 and r.json()["steps"] == 3
     health = client.get("/health").json()
-    assert "late=1" in health["details"]["actions_dropped"]
+    assert health["details"]["actions_dropped"] == "late=1,robot_mismatch=1"
     state = {s["robot"]: s for s in client.get("/robots").json()}
-    assert state[robot]["done"] and state[robot]["step"] == 2
+    assert state[robot]["done"] and state[robot]["step"] == 3
     # The operator's truth for failure attribution: the episode's target and distractors and what the
-    # camera showed of the target in the two frames rendered.
+    # camera showed of the target in the three frames rendered.
     t = client.get(f"/episodes/{ep.episode_id}/truth", params={"robot": robot})
     assert t.status_code == 200
     tj = t.json()
-    assert tj["target"]["instance_id"] == ep.object_instance_id and tj["done"] and tj["step"] == 2
+    assert tj["target"]["instance_id"] == ep.object_instance_id and tj["done"] and tj["step"] == 3
     assert sorted(d["instance_id"] for d in tj["distractors"]) == sorted(ep.distractor_ids)
-    assert 0 <= tj["target_seen_steps"] <= 2 and tj["image_px"] == 72 * 96
+    assert 0 <= tj["target_seen_steps"] <= 3 and tj["image_px"] == 72 * 96
     assert (tj["target_seen_steps"] > 0) == (tj["target_first_seen_step"] >= 0)
     assert client.get(f"/episodes/{ep.episode_id}/truth", params={"robot": "nobody"}).status_code == 404

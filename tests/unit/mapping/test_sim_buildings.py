@@ -20,7 +20,6 @@ from services.common.codec import depth_to_wire
 from services.common.messages import CameraInfo, Detection, Detections, Frame, Pose2D
 from services.mapping.mapper import Mapper, prepare_frame
 from services.mapping.settings import MapParams
-
 from services.sim import scene as sim_scene
 from services.sim.render import CameraSpec, Renderer
 
