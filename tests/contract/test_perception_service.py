@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import cv2
 import numpy as np
@@ -29,6 +28,7 @@ from services.common.messages import (
 )
 from services.perception.service import build_app
 from services.perception.settings import Settings
+from tests.helpers import eventually
 
 pytestmark = pytest.mark.timeout(120)
 H, W = 240, 320
@@ -82,11 +82,17 @@ def test_two_robots_detections_and_vqa(stack):
     gpubs = {r: bus.publisher(Keys(r).goal) for r in robots}
     for p in [*fpubs.values(), *tpubs.values(), *gpubs.values()]:
         assert p.wait_matched(10)
-    # Frames (and truth) before the goal: processed once the goal arrives.
+    # Frames (and truth) before the goal: processed once the goal arrives. The service must have taken
+    # both frames in before the goals are sent, or this would test goal-then-frame instead.
     for r, (rgb, ids, objs) in robots.items():
         tpubs[r].put(SimTruth(episode_id=f"ep-{r}", step=0, robot=r, objects=objs), {"instance_ids": ids}, {"instance_ids": "zlib"})
         fpubs[r].put(*_frame(r, f"ep-{r}", 0, rgb))
-    time.sleep(0.3)
+
+    def counts() -> dict:
+        return json.loads(client.get("/health").json()["details"]["robots"])
+
+    eventually(lambda: all(counts().get(r, {}).get("frames") == 1 for r in robots), "frame 0 of both robots")
+    assert all(counts()[r]["processed"] == 0 for r in robots)     # held: no goal yet
     for r in robots:
         gpubs[r].put(_goal(r, f"ep-{r}"))
     got = {}
