@@ -16,10 +16,12 @@ import zenoh
 T = TypeVar("T")
 
 
-def eventually(probe: Callable[[], T], what: str, timeout_s: float = 10.0, every_s: float = 0.02) -> T:
+def eventually(probe: Callable[[], T], what: str, timeout_s: float = 10.0, every_s: float = 0.02,
+               detail: Callable[[], object] | None = None) -> T:
     """Call ``probe`` until it returns something truthy and return that; fail after ``timeout_s``.
 
-    ``what`` names the awaited condition in the failure message, with the last value ``probe`` gave."""
+    ``what`` names the awaited condition in the failure message, with the last value ``probe`` gave (or
+    what ``detail()`` gives then)."""
     deadline = time.monotonic() + timeout_s
     last: Any = None
     while True:
@@ -27,7 +29,7 @@ def eventually(probe: Callable[[], T], what: str, timeout_s: float = 10.0, every
         if last:
             return last
         if time.monotonic() >= deadline:
-            raise AssertionError(f"{what}: not within {timeout_s:.1f} s (last: {last!r})")
+            raise AssertionError(f"{what}: not within {timeout_s:.1f} s (last: {detail() if detail else last!r})")
         time.sleep(every_s)
 
 

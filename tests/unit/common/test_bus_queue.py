@@ -34,24 +34,34 @@ def _wait_accounted(sub, n: int, timeout_s: float = 10.0) -> None:
         time.sleep(0.01)
 
 
+def _quiet_then_flood(a, sub) -> None:
+    """One sample of robot "quiet", confirmed queued before 200 of robot "noisy" follow: which samples
+    the queue keeps is then fixed by its rules alone, not by arrival order."""
+    quiet = a.publisher("cnav/quiet/action")
+    noisy = a.publisher("cnav/noisy/action")
+    assert quiet.wait_matched(5) and noisy.wait_matched(5)
+    quiet.put(_act("quiet", 0))
+    _wait_accounted(sub, 1)
+    for i in range(200):
+        noisy.put(_act("noisy", i))
+    _wait_accounted(sub, 201)
+
+
+def _queued(sub) -> list[tuple[str, int]]:
+    got = []
+    while (r := sub.get_nowait()) is not None:
+        got.append((r.msg.robot, r.msg.step))
+    return got
+
+
 def test_per_key_limit_protects_other_keys():
     a, b = _pair()
     try:
         sub = b.subscribe("cnav/*/action", Action, maxsize=16, drop_oldest=True, per_key=2)
-        quiet = a.publisher("cnav/quiet/action")
-        noisy = a.publisher("cnav/noisy/action")
-        assert quiet.wait_matched(5) and noisy.wait_matched(5)
-        quiet.put(_act("quiet", 0))
-        for i in range(200):
-            noisy.put(_act("noisy", i))
-        _wait_accounted(sub, 201)
-        got = []
-        while (r := sub.get_nowait()) is not None:
-            got.append((r.msg.robot, r.msg.step))
-        assert ("quiet", 0) in got
-        noisy_steps = [s for robot, s in got if robot == "noisy"]
-        assert len(noisy_steps) <= 2 and noisy_steps[-1] == 199  # the newest survive
-        assert sub.counts.dropped >= 198
+        _quiet_then_flood(a, sub)
+        # The quiet robot's sample survives; of the flood only the newest two (per_key) do.
+        assert _queued(sub) == [("quiet", 0), ("noisy", 198), ("noisy", 199)]
+        assert sub.counts.dropped == 198
     finally:
         b.close()
         a.close()
@@ -61,17 +71,11 @@ def test_without_per_key_a_flood_evicts_everyone():
     a, b = _pair()
     try:
         sub = b.subscribe("cnav/*/action", Action, maxsize=16, drop_oldest=True)
-        quiet = a.publisher("cnav/quiet/action")
-        noisy = a.publisher("cnav/noisy/action")
-        assert quiet.wait_matched(5) and noisy.wait_matched(5)
-        quiet.put(_act("quiet", 0))
-        for i in range(200):
-            noisy.put(_act("noisy", i))
-        _wait_accounted(sub, 201)
-        robots = set()
-        while (r := sub.get_nowait()) is not None:
-            robots.add(r.msg.robot)
-        assert robots == {"noisy"} and len(sub) == 0
+        _quiet_then_flood(a, sub)
+        # Evicted, not lost: the quiet sample was queued first (above), then pushed out; the queue holds
+        # the flood's newest 16 and every other arrival is counted as dropped.
+        assert _queued(sub) == [("noisy", i) for i in range(184, 200)]
+        assert sub.counts.dropped == 201 - 16
     finally:
         b.close()
         a.close()
