@@ -56,11 +56,19 @@ def test_mutating_routes_need_the_token(service):
                 assert r.status_code == 401
                 r = c.request(method, url, json={}, headers={"Authorization": f"Bearer {TOKEN}"})
                 assert r.status_code != 401, f"{method.upper()} {url} with token still 401"
-            # Read routes stay open.
-            assert c.get("/health").status_code in (200, 503)
+            # Read routes stay open (200: a lone peer is a working bus, so every service is ready).
+            assert c.get("/health").status_code == 200
     finally:
         if extra is not None:
             extra.__exit__(None, None, None)
+
+
+def _client_errors(metrics: str, service: str) -> float:
+    """The service's 4xx responses counted in ``cnav_http_requests_total``, all routes."""
+    # Greedy up to the value: route labels hold braces ("/episodes/{episode_id}").
+    pattern = r'^cnav_http_requests_total\{(.*)\} ([0-9.e+]+)$'
+    return sum(float(v) for labels, v in re.findall(pattern, metrics, re.M)
+               if f'service="{service}"' in labels and re.search(r'code="4\d\d"', labels))
 
 
 @pytest.mark.parametrize("service", SERVICES)
@@ -71,6 +79,8 @@ def test_fuzz_every_route_no_5xx(service):
             schema = schemathesis.openapi.from_asgi("/openapi.json", app)
             failures: list[str] = []
             n_ops = 0
+            rejected = [0]      # 4xx answers the fuzz got
+            before = _client_errors(client.get("/metrics").text, service)
             for result in schema.get_all_operations():
                 op = result.ok()
                 n_ops += 1
@@ -88,14 +98,15 @@ def test_fuzz_every_route_no_5xx(service):
                     r = client.request(method, url, **{k: v for k, v in kwargs.items() if k in allowed})
                     if r.status_code >= 500:
                         failures.append(f"{method} {url} -> {r.status_code}: {r.text[:200]}")
+                    rejected[0] += 400 <= r.status_code < 500
 
                 fuzz()
             assert n_ops >= 2
             assert not failures, f"{service}: {len(failures)} server errors, first: {failures[0]}"
-            assert client.get("/health").status_code in (200, 503), "service stopped serving after the fuzz"
-            metrics = client.get("/metrics").text
-            assert re.search(r'cnav_http_requests_total\{code="4\d\d"', metrics) or \
-                re.search(r'code="4\d\d"', metrics), "no 4xx counted in /metrics"
+            assert client.get("/health").status_code == 200, "service stopped serving after the fuzz"
+            # Rejects are counted: exactly the 4xx answers the fuzz got, for this service.
+            assert rejected[0] > 0, f"{service}: the fuzz never sent a request the service had to reject"
+            assert _client_errors(client.get("/metrics").text, service) - before == rejected[0]
     finally:
         if extra is not None:
             extra.__exit__(None, None, None)
