@@ -148,16 +148,38 @@ def test_grounding_dino_post_processing_thresholds_labels_and_boxes():
     assert np.allclose(dets[1][2], [32, 84, 48, 96])
 
 
+def _above(dets: list, t: float) -> list:
+    return [d for d in dets if d[1] >= t]
+
+
+def _between(scores: list[float], k: int) -> float:
+    """A threshold halfway between the k-th and (k+1)-th highest distinct scores: which side of it a
+    score lies on does not depend on whether a threshold is applied with >= or >."""
+    distinct = sorted(set(scores), reverse=True)
+    assert len(distinct) > k, distinct
+    return (distinct[k - 1] + distinct[k]) / 2
+
+
 def test_grounding_dino_tiny_model_end_to_end():
     torch.manual_seed(0)
-    gd = R.grounding_dino("tiny", box_threshold=0.45)
+    # Thresholds at 0: every query of the random model scores, so there are detections to check (with
+    # the default 0.45 a random model may give none, and the loops below would check nothing).
+    gd = R.grounding_dino("tiny", box_threshold=0.0, text_threshold=0.0)
     prompts = [("sofa", "tv"), ("bed", "lamp", "nightstand")]
     out = gd.detect([RGB, RGB], prompts)
     assert len(out) == 2
     for dets, plist in zip(out, prompts):
+        assert dets, plist
         for label, score, box in dets:
-            assert label in plist and 0.45 <= score <= 1.0
+            assert label in plist and 0.0 <= score <= 1.0
             assert 0 <= box[0] <= box[2] <= 160 and 0 <= box[1] <= box[3] <= 120
+    # A box threshold keeps exactly the detections scoring at or above it (NMS is greedy by score, so
+    # raising the threshold removes boxes without changing which higher ones survive).
+    (every,) = gd.detect([RGB], [prompts[0]])
+    t = _between([s for _, s, _ in every], max(1, len(every) // 2))
+    gd.box_threshold = t
+    (kept,) = gd.detect([RGB], [prompts[0]])
+    assert kept == _above(every, t) and 0 < len(kept) < len(every)
     gd.box_threshold = 1.01
     assert gd.detect([RGB], [prompts[0]]) == [[]]
 
@@ -175,8 +197,11 @@ def test_coco_detector_respects_its_threshold():
     co = R.rt_detr("tiny", threshold=0.0)
     dets = co.detect(RGB)
     assert dets and all(n in {c.replace("_", " ") for c in R.COCO_CLASSES} for n, _, _ in dets)
-    co.threshold = 0.8
-    assert all(s >= 0.8 for _, s, _ in co.detect(RGB))
+    # A threshold between the scores keeps exactly those at or above it: some, not all, not none.
+    t = _between([s for _, s, _ in dets], max(1, len(dets) // 2))
+    co.threshold = t
+    kept = co.detect(RGB)
+    assert kept == _above(dets, t) and 0 < len(kept) < len(dets)
 
 
 @pytest.mark.parametrize("text,val,ok", [
@@ -273,15 +298,21 @@ def test_attribute_answers_through_the_vlm(embedder):
 
 def test_tiny_models_backend_perceives_a_batch(embedder):
     torch.manual_seed(0)
-    s = Settings(backend="models", box_threshold=0.45)
+    # A box threshold under the random detector's top three scores of each frame: the per-candidate
+    # checks below must see candidates (with the default 0.45 a random model may give none), and only
+    # a few, which keeps the tiny VLM's confirmations short.
+    s = Settings(backend="models", box_threshold=0.0, text_threshold=0.0)
     be = R.models_backend("tiny", settings=s, embedder=embedder)
     goal = GoalSpec("g", "e", "sofa", ("sofa", "nightstand"), LONG)
     frames = [FrameInput("r0", "e", 0, RGB), FrameInput("r1", "e", 0, RGB[::-1].copy())]
+    every = be.detector.detect([f.rgb for f in frames], [goal.prompts] * len(frames))
+    be.detector.box_threshold = min(_between([d[1] for d in dets], 3) for dets in every)
     res = be.perceive([(f, goal) for f in frames])
     assert len(res) == 2 and be.ready()
     for r in res:
         assert set(r.timings_ms) == {"detect_ms", "segment_ms", "confirm_ms", "similarity_ms"}
         assert r.similarity.shape == (120, 160)
+        assert r.candidates
         for c in r.candidates:
             assert c.label in goal.prompts and c.mask.shape == (120, 160) and c.confirm_source in ("coco", "vlm")
     # The tiny VLM's reply is gibberish: the attribute answer is Unknown with a warning, not a crash.
