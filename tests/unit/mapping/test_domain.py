@@ -3,6 +3,7 @@ frontiers, rendering."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -10,7 +11,7 @@ from services.common.geometry import GridSpec, Intrinsics
 from services.mapping.frontiers import find_frontiers
 from services.mapping.grid import MapGrid
 from services.mapping.instances import InstanceMap, Observation, View, hash_subsample, overlap, pack_voxels
-from services.mapping.render import render_layer
+from services.mapping.render import _palette, render_layer
 from services.mapping.rooms import close_doorways, line_of_sight, same_room, segment_rooms
 from services.mapping.value_map import ValueMap, view_confidence
 from services.mapping.walls import find_wall_planes
@@ -148,5 +149,18 @@ def test_render_layers_are_png():
         png = render_layer(name, arr, explored=np.ones((40, 60), np.uint8), spec=GridSpec(0, 0, 0.05, 40, 60),
                            boxes=[("0:bed", 0.3, 0.3, 1.0, 0.9)], points=[("0.5", 1.0, 1.0)])
         assert png[:4] == b"\x89PNG"
+        img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (40 * 4, 60 * 4, 3), name               # small grids are drawn 4x
+    # The picture shows the data: north up (grid row 0 at the bottom), one colour per room, explored
+    # cells without a label in light grey.
+    img = cv2.imdecode(np.frombuffer(render_layer("rooms", data, explored=np.ones((40, 60), np.uint8)), np.uint8),
+                       cv2.IMREAD_COLOR)
+
+    def at(i: int, j: int) -> tuple[int, ...]:
+        return tuple(int(c) for c in img[(40 - 1 - i) * 4 + 2, j * 4 + 2])
+
+    # Row 8 is room 0 and its mirror row 31 room 1: a picture drawn south-up would swap them.
+    assert at(8, 25) == at(6, 25) == _palette(0) and at(30, 10) == at(24, 28) == _palette(1) != _palette(0)
+    assert at(38, 55) == (200, 200, 200)
     with pytest.raises(KeyError):
         render_layer("nope", data)

@@ -59,9 +59,11 @@ def test_full_pipeline_accepts_the_described_instance_and_remembers_rejections()
     assert reasons[1].startswith("extrinsic: no context instance") and reasons[2].startswith("intrinsic")
     n = len(ask.calls)
     v.accepted_id = None
-    v.step(1, [distractor, black, right, bed], rooms(), ask)
-    # rejected candidates are not asked again on the same evidence
-    assert all(c[0] == 3 or c[0] not in (1, 2) for c in ask.calls[n:])
+    again = v.step(1, [distractor, black, right, bed], rooms(), ask)
+    # Same evidence, nothing asked again: the rejected stay rejected, the accepted one's verdict is kept.
+    # (The old check, "no call for 1 or 2", also passed when nothing at all was checked.)
+    assert ask.calls[n:] == [] and again.accepted is not None and again.accepted.id == 3
+    assert {r.instance_id: r.reason for r in v.rejections()} == reasons
 
 
 def test_extrinsic_rejection_is_revisited_only_when_context_evidence_changes() -> None:
