@@ -77,21 +77,25 @@ class McapRecorder:
 
 
 def record(bus: Bus, path: str | Path, key: str = "cnav/**", stop: threading.Event | None = None,
-           duration_s: float | None = None, on_message: Callable[[RecordStats], None] | None = None) -> RecordStats:
-    """Subscribe to ``key`` and write everything to ``path`` until ``stop`` is set or ``duration_s``."""
+           duration_s: float | None = None, on_message: Callable[[RecordStats], None] | None = None,
+           max_messages: int | None = None) -> RecordStats:
+    """Subscribe to ``key`` and write everything to ``path`` until ``stop`` is set, ``duration_s`` has
+    passed or ``max_messages`` are written."""
     stop = stop or threading.Event()
     sub = bus.subscribe_raw(key, maxsize=8192)
     rec = McapRecorder(path)
     t_end = None if duration_s is None else time.monotonic() + duration_s
     try:
-        while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+        while not stop.is_set() and (t_end is None or time.monotonic() < t_end) and \
+                (max_messages is None or rec.stats.messages < max_messages):
             item = sub.get(timeout_s=0.2)
             if item is None:
                 continue
             rec.add(*item)
             if on_message:
                 on_message(rec.stats)
-        while (item := sub.get(timeout_s=0.0)) is not None:  # what arrived before the stop
+        while (max_messages is None or rec.stats.messages < max_messages) and \
+                (item := sub.get(timeout_s=0.0)) is not None:  # what arrived before the stop
             rec.add(*item)
     finally:
         rec.close()

@@ -14,6 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output .mcap file")
     p.add_argument("--key", default="cnav/**", help="key expression to record (default cnav/**)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--max-messages", type=int, default=None, help="stop after this many messages")
     p.set_defaults(func=run_record)
     r = sub.add_parser("replay", help="republish an MCAP recording with its original timing")
     r.add_argument("file", help=".mcap file written by 'contextnav record'")
@@ -37,6 +38,8 @@ def run_record(args: argparse.Namespace) -> int:
 
     if args.duration is not None and args.duration <= 0:
         raise CliError("--duration must be positive")
+    if args.max_messages is not None and args.max_messages < 1:
+        raise CliError("--max-messages must be >= 1")
     stop = _stop_on_signals()
     last = [0.0]
 
@@ -48,7 +51,7 @@ def run_record(args: argparse.Namespace) -> int:
 
     try:
         with Bus(BusSettings(), "recorder") as bus:
-            stats = record(bus, args.out, args.key, stop, args.duration, progress)
+            stats = record(bus, args.out, args.key, stop, args.duration, progress, args.max_messages)
     except BusError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:

@@ -29,6 +29,7 @@ from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.geometry import camera_pose
 from services.common.keys import Keys, all_robots
+from tests.helpers import eventually
 
 pytestmark = [pytest.mark.timeout(400), pytest.mark.slow]
 
@@ -127,14 +128,21 @@ def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> Non
             if flooding:
                 flooder.join(10)
             assert not any(t.is_alive() for t in threads), faults.logs(launcher.run_dir)
-            time.sleep(0.5)    # the last actions and goal ends are in flight
-            while (got := actions.get_nowait()) is not None:
-                seen_actions[(got.msg.robot, got.msg.episode_id)][got.msg.step] += 1
-            while (got := goals.get_nowait()) is not None:
-                seen_goals[got.msg.goal_id].append(got.msg.active)
-            d = _delta(_counters(launcher), before)
             rows = [r for out in outs for r in read_results(out)
                     if r["episode_id"] in {ids[k * PER_ROBOT + rnd] for k in range(ROBOTS)}]
+
+            def heard_all() -> bool:
+                """Drain the watch; True once every step of this round's episodes has its action and
+                every goal its end (the last ones may still be in flight when the runners return)."""
+                while (got := actions.get_nowait()) is not None:
+                    seen_actions[(got.msg.robot, got.msg.episode_id)][got.msg.step] += 1
+                while (got := goals.get_nowait()) is not None:
+                    seen_goals[got.msg.goal_id].append(got.msg.active)
+                return all(len(seen_actions[(_robot_of(r, ids), r["episode_id"])]) >= r["steps"]
+                           and False in seen_goals[r["goal_id"]] for r in rows)
+
+            eventually(heard_all, f"round {rnd + 1}: every action and goal end on the bus", timeout_s=30)
+            d = _delta(_counters(launcher), before)
             steps = sum(r["steps"] for r in rows)
             resent = {r["episode_id"]: r["frames_resent"] for r in rows if r["frames_resent"]}
             robots_replaced = {r: v for r, v in d["replaced"].items() if r.startswith("load-") and r != FLOOD}
@@ -144,7 +152,12 @@ def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> Non
                   f"flood {d['replaced'].get(FLOOD, 0)}; bus queue drops {d['bus_dropped']}; "
                   f"queue depth now {d['depth']}")
             assert all(v <= 256 for v in d["depth"].values()), d
-            assert all(v == 0 for v in robots_replaced.values()), robots_replaced
+            # In lock-step a robot has one frame in flight, so perception replaces one of its frames only
+            # when the runner re-sent a frame after a stall (how often that happens depends on the
+            # machine's speed): never more replacements than re-sends.
+            resent_by_robot = {_robot_of(r, ids): r["frames_resent"] for r in rows}
+            assert all(v <= resent_by_robot.get(rb, 0) for rb, v in robots_replaced.items()), \
+                (robots_replaced, resent_by_robot)
             if flooding:   # the bounds acted
                 assert d["replaced"].get(FLOOD, 0) + d["bus_dropped"]["perception"] + d["bus_dropped"]["mapping"] > 0
         assert actions.counts.dropped == 0 and goals.counts.dropped == 0
@@ -153,8 +166,7 @@ def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> Non
         assert sorted(r["episode_id"] for r in rows) == sorted(ids), [s.get("errors") for s in summaries.values()]
         assert all(not s["errors"] for s in summaries.values())
         for r in rows:
-            robot = f"load-{ids.index(r['episode_id']) // PER_ROBOT}"
-            per_step = seen_actions[(robot, r["episode_id"])]
+            per_step = seen_actions[(_robot_of(r, ids), r["episode_id"])]
             # One action per simulator step: none lost on the reliable channel, none sent twice.
             assert sorted(per_step) == list(range(r["steps"])) and set(per_step.values()) == {1}, (r, per_step)
             # The goal was announced (active) and its end too.
@@ -171,6 +183,11 @@ def test_four_robots_share_one_perception_and_one_mapping(tmp_path: Path) -> Non
     finally:
         bus.close()
         launcher.down()
+
+
+def _robot_of(row: dict, ids: list[str]) -> str:
+    """The robot namespace that ran a result row's episode (robot k ran ids k*PER_ROBOT ...)."""
+    return f"load-{ids.index(row['episode_id']) // PER_ROBOT}"
 
 
 def _robots(body: Any) -> list[dict]:
