@@ -1,0 +1,79 @@
+"""``contextnav bench sim|mapping|perception|liveness`` at tiny sizes: each runs, reports what it measured
+in the shape its text and JSON promise, and refuses bad arguments in one line. Timings are whatever this
+machine gives, so only their consistency is checked (a p95 is not below its median, counts are the ones
+asked for), never their size."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bench import mapping as bench_mapping
+from bench import perception as bench_perception
+from bench import sim as bench_sim
+from bench.liveness import lease_s
+from contextnav.errors import CliError
+from services.mapping.settings import MapParams
+
+pytestmark = pytest.mark.timeout(240)
+ROOT = Path(__file__).parents[2]
+
+
+def _json(capsys: pytest.CaptureFixture, run, **kw) -> dict:
+    assert run(argparse.Namespace(json=True, **kw)) == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_bench_sim(capsys) -> None:
+    kw = dict(frames=4, width=64, height=48, episodes=1, seed=7, threads=1)
+    out = _json(capsys, bench_sim.run, **kw)
+    assert (out["width"], out["height"], out["episodes"]) == (64, 48, 1) and out["triangles"] > 0
+    assert out["frames_per_s"] > 0 and 0 < out["frame_ms_median"] <= out["frame_ms_p95"]
+    assert out["episode_gen_s"] == pytest.approx(out["episodes_total_s"] / out["episodes"], abs=1e-3)
+    assert bench_sim.run(argparse.Namespace(json=False, **kw)) == 0
+    assert "frames/s" in capsys.readouterr().out
+    for bad in (dict(kw, frames=0), dict(kw, episodes=0), dict(kw, width=8)):
+        with pytest.raises(CliError):
+            bench_sim.run(argparse.Namespace(json=True, **bad))
+
+
+def test_bench_mapping_run() -> None:
+    res = bench_mapping.run(frames=3, seed=3, instances=5, width=160, height=120)
+    stages = ("obstacle_ms", "walls_ms", "association_ms", "value_map_ms", "rooms_ms", "frontiers_ms",
+              "map_state_ms", "total_ms")
+    assert (res["frames"], res["width_px"], res["height_px"]) == (3, 160, 120)
+    assert res["cell_m"] == MapParams().cell_m and res["instances_in_map"] >= 5    # the seeded landmarks
+    assert set(res["p95"]) == set(stages) and all(0 <= res[k] <= res["p95"][k] for k in stages)
+    assert res["total_ms"] >= res["map_state_ms"] > 0      # the per-frame total spans the map state
+    with pytest.raises(CliError):
+        bench_mapping._main(argparse.Namespace(frames=0, instances=5, seed=3, json=True))
+
+
+def test_bench_perception_sim_backend(capsys) -> None:
+    kw = dict(backend="sim", size="tiny", device="auto", frames=2, warmup=1, width=160, height=120, seed=0)
+    out = _json(capsys, bench_perception.run, **kw)
+    assert (out["backend"], out["frames"], out["width_px"], out["height_px"]) == ("sim", 2, 160, 120)
+    assert out["frame_source"] == "services.sim renders"
+    assert {"total_ms", "vqa_ms", "encode_ms"} <= set(out["p95_ms"])
+    assert all(0 <= out[k] <= out["p95_ms"][k] for k in out["p95_ms"])
+    with pytest.raises(CliError):
+        bench_perception.run(argparse.Namespace(json=True, **dict(kw, frames=0)))
+
+
+def test_bench_liveness_cli() -> None:
+    r = subprocess.run([sys.executable, "-m", "contextnav.cli", "bench", "liveness", "--kills", "2", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=180, check=False)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["kills"] == 2 and out["lease_s"] == lease_s() and out["target_s"] == 2.0
+    for k in ("token_withdrawn", "planner_degraded"):
+        s = out[f"{k}_ms"]
+        assert s["n"] == 2 and 0 < s["median"] <= out[f"{k}_max_ms"], (k, out)
+    bad = subprocess.run([sys.executable, "-m", "contextnav.cli", "bench", "liveness", "--kills", "0"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60, check=False)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
