@@ -1,24 +1,40 @@
 """The whole stack as separate processes over Zenoh: seeded simulator episodes, lock-step, scored.
 
 Starts the router and the five services with the launcher (fresh loopback ports), then drives
-``bench.closed_loop`` (what ``contextnav run`` uses): coin-seen episode 3 of seed 0 (a lamp, found from
-the start room in about 60 steps) is an easy one that the full pipeline must solve; the result has to be published by
-the simulator, stored in the results file, and answerable from the simulator's and the planner's HTTP APIs.
-A second call resumes without re-running the stored episode.
+``bench.closed_loop`` (what ``contextnav run`` uses) on an episode that is easy by its definition, not
+because today's planner happens to solve it: of the first eight InstanceNav episodes of seed 0 (success
+within 1.0 m, 1,000 steps), the one nearest its start (geodesic) whose target has no same-category
+distractor in the scene, so neither a context check nor a wrong instance can cost it; the full pipeline
+must solve it. The result has to be published by the simulator, stored in the results file, and
+answerable from the simulator's and the planner's HTTP APIs. A second call resumes without re-running
+the stored episode. The demo that ``make run`` plays (``contextnav/demo.py``) runs on the same stack.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import cv2
 import httpx
+import numpy as np
 import pytest
 
+import services.sim.service as sim_service
 from bench.closed_loop import Endpoints, read_results, run
+from contextnav.demo import run_demo
 from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from services.sim.episodes import generate
 
 pytestmark = [pytest.mark.timeout(420), pytest.mark.slow]
-EASY = "coin-seen-00003"
+CANDIDATES = {"split": "instancenav", "n": 8, "seed": 0}
+
+
+def _easy() -> str:
+    """The nearest-to-its-start episode without a distractor among CANDIDATES (see the module text)."""
+    eps = [e for e in generate(**CANDIDATES).episodes if not e.distractor_ids]
+    assert eps, "no distractor-free episode among the candidates"
+    return min(eps, key=lambda e: e.geodesic_start_m).episode_id
 
 
 @pytest.fixture(scope="module")
@@ -38,24 +54,58 @@ def stack(tmp_path_factory):
 
 def test_easy_episode_succeeds_through_all_services(stack, tmp_path: Path) -> None:
     ep, run_dir = stack
+    r = httpx.post(f"{ep.sim_url}/episodes/generate", json=CANDIDATES, timeout=120)
+    assert r.status_code == 200, r.text
+    easy = _easy()
     out = tmp_path / "results.jsonl"
-    summary = run("coin-seen", 1, 0, "contextnav", [], out, ep, log=lambda s: None, step_budget_s=1.0,
-                  only=[EASY])
+    summary = run("instancenav", 8, 0, "contextnav", [], out, ep, log=lambda s: None, step_budget_s=1.0,
+                  only=[easy])
     rows = read_results(out)
     assert len(rows) == 1 and summary["episodes"] == 1, (summary, _logs(run_dir))
     row = rows[0]
-    assert row["episode_id"] == EASY
+    assert row["episode_id"] == easy
     assert row["success"] is True and row["outcome"] == "success", (row, _logs(run_dir))
-    assert 0 < row["spl"] <= 1 and row["steps"] < 500
+    assert 0 < row["spl"] <= 1 and row["steps"] < 1000
     assert row["planner_state"] in ("succeeded", "stopped")
     # Published and stored: the simulator answers for it, and the planner's record carries it.
-    res = httpx.get(f"{ep.sim_url}/episodes/{EASY}/result", params={"robot": "r0"}, timeout=10)
+    res = httpx.get(f"{ep.sim_url}/episodes/{easy}/result", params={"robot": "r0"}, timeout=10)
     assert res.status_code == 200 and res.json()["success"] is True
     goal = httpx.get(f"{ep.planner_url}/goals/{row['goal_id']}", timeout=10).json()
-    assert goal["result"] is not None and goal["result"]["episode_id"] == EASY
+    assert goal["result"] is not None and goal["result"]["episode_id"] == easy
     # Resuming: the stored episode is not run again.
-    again = run("coin-seen", 1, 0, "contextnav", [], out, ep, log=lambda s: None, only=[EASY])
+    again = run("instancenav", 8, 0, "contextnav", [], out, ep, log=lambda s: None, only=[easy])
     assert len(read_results(out)) == 1 and again["sr"] == 1.0
+
+
+def test_demo_writes_its_report(stack, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``contextnav/demo.py``: one episode of a split, a report with the result and the walked path.
+
+    A split whose episodes end by time-out after 12 steps by definition: 12 steps is the planner's initial
+    360-degree look (12 turns of 30 degrees), during which it never stops, so the outcome is known."""
+    ep, run_dir = stack
+    req = {"split": "coin-seen", "n": 1, "seed": 0, "name": "demo-look", "max_steps": 12}
+    r = httpx.post(f"{ep.sim_url}/episodes/generate", json=req, timeout=120)
+    assert r.status_code == 200, r.text
+    # The demo draws the path on the floor plan of the episode set it rebuilds from the simulator's
+    # settings; here that set is the one just added to the running simulator (the same generator).
+    added = sim_service.generated_set(sim_service.GenerateRequest(**req))
+    monkeypatch.setattr(sim_service, "load_episodes", lambda settings: added)
+    said: list[str] = []
+    report = run_demo(ep.sim_url, ep.planner_url, ep.zenoh_endpoint, tmp_path / "demo", split="demo-look",
+                      log=said.append)
+    assert report == tmp_path / "demo" / "report.md"
+    row = json.loads((tmp_path / "demo" / "result.json").read_text())
+    assert row["episode_id"] == "demo-look-00000" and row["steps"] == 12, (row, _logs(run_dir))
+    assert row["outcome"] == "time-out" and row["success"] is False
+    text = report.read_text()
+    assert "`demo-look-00000`" in text and "outcome **time-out**" in text and "12 steps" in text
+    assert "![walked path](trajectory.png)" in text
+    img = cv2.imdecode(np.frombuffer((tmp_path / "demo" / "trajectory.png").read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape[0] >= 60 and img.std() > 5
+    assert len(read_results(tmp_path / "demo" / "results.jsonl")) == 1
+    # Run again: one fresh episode, not a resumed one (the demo clears its results).
+    run_demo(ep.sim_url, ep.planner_url, ep.zenoh_endpoint, tmp_path / "demo", split="demo-look", log=said.append)
+    assert len(read_results(tmp_path / "demo" / "results.jsonl")) == 1
 
 
 def _logs(run_dir: Path) -> str:
