@@ -48,6 +48,18 @@ def received_until(sub: Any, done: Callable[[list[Any]], bool], what: str, timeo
     return got
 
 
+def matched(bus: Any, keys: list[str], timeout_s: float = 10.0) -> None:
+    """Wait until subscribers on ``keys`` are known to ``bus``'s session (publishers declared there match;
+    they are closed again), so that a plain put from that session reaches them from now on."""
+    pubs = [bus.publisher(k) for k in keys]
+    try:
+        for p in pubs:
+            assert p.wait_matched(timeout_s), f"no subscriber matched {p.key} within {timeout_s:.0f} s"
+    finally:
+        for p in pubs:
+            p.close()
+
+
 def wait_queryable(session: zenoh.Session, key: str, timeout_s: float = 10.0) -> None:
     """Wait until a queryable on ``key`` is known to ``session`` (a querier's matching status), so that a
     query made there from now on reaches it; fail after ``timeout_s``."""

@@ -17,22 +17,10 @@ from contextnav.launcher import free_port
 from contextnav.recording import RecordStats, read, record, replay
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode
-from tests.helpers import eventually
+from tests.helpers import eventually, matched
 
 pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).parents[2]
-
-
-def _matched(bus: Bus, keys: list[str]) -> None:
-    """Wait until subscribers on ``keys`` are known to ``bus``'s session: declared publishers that match
-    (then closed), so that plain puts from this session from now on reach them."""
-    pubs = [bus.publisher(k) for k in keys]
-    try:
-        for p in pubs:
-            assert p.wait_matched(10), f"no subscriber matched {p.key}"
-    finally:
-        for p in pubs:
-            p.close()
 
 
 def test_record_then_replay_is_byte_identical(tmp_path, samples):
@@ -48,7 +36,7 @@ def test_record_then_replay_is_byte_identical(tmp_path, samples):
     keys = [f"cnav/r0/test/{type(msg).__name__}" for msg, _ in samples[:6]]
     t.start()
     try:
-        _matched(hub, keys)                          # the recorder's subscription has reached the hub
+        matched(hub, keys)                          # the recorder's subscription has reached the hub
         sent = []
         t_first = time.time()
         for key, (msg, arrays) in zip(keys, samples[:6]):
@@ -72,7 +60,7 @@ def test_record_then_replay_is_byte_identical(tmp_path, samples):
     assert times == sorted(times) and t_first <= times[0] and times[-1] <= t_last
 
     sub = hub.subscribe_raw("cnav/r0/test/**")
-    _matched(client, keys)                           # the hub's subscription has reached the replayer
+    matched(client, keys)                           # the hub's subscription has reached the replayer
     t0 = time.time()
     n = replay(client, out, speed=1.0)
     assert n == len(sent)
@@ -111,7 +99,7 @@ def test_record_cli_writes_what_its_key_carried(tmp_path, samples):
         proc = _record_cli(tmp_path, endpoint, "--out", str(out), "--key", "cnav/r5/**", "--max-messages", "6")
         try:
             keys = [f"cnav/r5/test/{type(msg).__name__}" for msg, _ in samples[:6]]
-            _matched(hub, keys)                  # the recorder process has subscribed
+            matched(hub, keys)                  # the recorder process has subscribed
             sent = []
             for key, (msg, arrays) in zip(keys, samples[:6]):
                 hub.put_raw("cnav/r6/test/other", encode(msg, arrays))     # outside --key: not recorded
@@ -133,7 +121,7 @@ def test_record_cli_stops_on_sigint_and_errors_are_one_line(tmp_path):
     with Bus(BusSettings(mode="router", listen=[endpoint], connect=[]), "router") as hub:
         proc = _record_cli(tmp_path, endpoint, "--out", str(out))
         try:
-            _matched(hub, ["cnav/r0/frames"])    # recording (with nothing to record yet)
+            matched(hub, ["cnav/r0/frames"])    # recording (with nothing to record yet)
             proc.send_signal(signal.SIGINT)
             stdout, stderr = proc.communicate(timeout=30)
         finally:

@@ -10,9 +10,10 @@ import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, LaunchError, free_port_offset, stack_ports
-from contextnav.recording import read, record, replay
+from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from contextnav.recording import RecordStats, read, record, replay
 from services.common.bus import Bus, BusSettings
+from tests.helpers import eventually, matched
 
 pytestmark = pytest.mark.timeout(420)
 ROBOT = "rec"
@@ -22,10 +23,8 @@ ENV = {"CNAV_SIM_WIDTH_PX": "160", "CNAV_SIM_HEIGHT_PX": "120", "CNAV_SIM_RELIAB
 
 
 def _offset() -> int:
-    try:
-        return free_port_offset(21000, 40000)
-    except LaunchError:
-        pytest.skip("no free block of loopback ports")
+    # No free block of loopback ports is a broken machine: LaunchError fails the test, it does not skip.
+    return free_port_offset(21000, 40000)
 
 
 def _instances(url: str) -> list[dict]:
@@ -46,17 +45,29 @@ def test_replay_through_mapping_reproduces_the_instance_map(tmp_path):
     try:
         live.up(progress=False)
         urls = live.stack.urls()
-        with Bus(BusSettings(connect=[live.stack.zenoh_endpoint]), "recorder") as rec_bus:
+        with Bus(BusSettings(connect=[live.stack.zenoh_endpoint]), "recorder") as rec_bus, \
+                Bus(BusSettings(connect=[live.stack.zenoh_endpoint]), "probe") as probe:
             stop = threading.Event()
-            t = threading.Thread(target=record, args=(rec_bus, mcap, f"cnav/{ROBOT}/**", stop), daemon=True)
+            live_stats: list[RecordStats] = []
+            t = threading.Thread(target=record, args=(rec_bus, mcap, f"cnav/{ROBOT}/**", stop),
+                                 kwargs={"on_message": live_stats.append}, daemon=True)
             t.start()
-            time.sleep(1.0)
+            # The recorder's subscription has reached the router, which passes it on to every client.
+            matched(probe, [f"cnav/{ROBOT}/probe"])
             runner = EpisodeRunner(Endpoints(urls["sim"], urls["planner"], live.stack.zenoh_endpoint), ROBOT)
             try:
                 row = runner.run_one(EPISODE, options_for("contextnav", []))
             finally:
                 runner.close()
-            time.sleep(1.5)  # the last map state
+
+            def states_recorded() -> bool:
+                # Every map state the live mapping published is in the recording: the frames and
+                # detections they were made from came before them.
+                mapped = httpx.get(f"{urls['mapping']}/robots", timeout=10).json()["robots"]
+                n = next(r["map_states"] for r in mapped if r["robot"] == ROBOT)
+                return bool(live_stats) and live_stats[-1].topics.get(f"cnav/{ROBOT}/map/state", 0) >= n > 0
+
+            eventually(states_recorded, "the live run's last map state recorded", timeout_s=30)
             stop.set()
             t.join(20)
         live_instances = _instances(urls["mapping"])
@@ -72,10 +83,10 @@ def test_replay_through_mapping_reproduces_the_instance_map(tmp_path):
     try:
         replayed.up(progress=False)
         url = replayed.stack.urls()["mapping"]
+        keys = [f"cnav/{ROBOT}/goal", f"cnav/{ROBOT}/frames", f"cnav/{ROBOT}/perception/detections"]
         with Bus(BusSettings(connect=[replayed.stack.zenoh_endpoint]), "replay") as bus:
-            time.sleep(1.5)  # the mapping service's subscriptions must be known before the first put
-            n = replay(bus, mcap, speed=1.0, topics=[f"cnav/{ROBOT}/goal", f"cnav/{ROBOT}/frames",
-                                                     f"cnav/{ROBOT}/perception/detections"])
+            matched(bus, keys, 20)     # the mapping service's subscriptions are known before the first put
+            n = replay(bus, mcap, speed=1.0, topics=keys)
         assert n > 2 * row["steps"]
         deadline = time.monotonic() + 30
         got: list[dict] = []
