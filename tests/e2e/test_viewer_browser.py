@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -59,24 +58,29 @@ def test_viewer_page_connects_and_canvas_changes():
     frame_pub = pub_bus.publisher("cnav/viewbot/frames", reliable=False)
     goal_pub = pub_bus.publisher("cnav/viewbot/goal")
     stop = threading.Event()
+    failed: list[BaseException] = []
+    # Checked here, not in the feeder thread: an assert there would fail only that thread, not the test.
+    for p in (state_pub, frame_pub, goal_pub):
+        assert p.wait_matched(10), f"the viewer does not subscribe {p.key}"
+    goal = m.ParsedGoal(target="bed", caption="the white bed next to the window", context={"bed": ["bed"]})
+    goal_pub.put(m.ActiveGoal(goal_id="g", episode_id="ep-view", robot="viewbot", parsed=goal))
 
     def feed() -> None:
-        assert state_pub.wait_matched(10)
-        goal = m.ParsedGoal(target="bed", caption="the white bed next to the window", context={"bed": ["bed"]})
-        goal_pub.wait_matched(10)
-        goal_pub.put(m.ActiveGoal(goal_id="g", episode_id="ep-view", robot="viewbot", parsed=goal))
         cam = m.CameraInfo(width_px=160, height_px=120, fx_px=100, fy_px=100, cx_px=79.5, cy_px=59.5)
         step = 0
-        while not stop.is_set():
-            ms, arrays = _state(step % 12, 0.2 * (step % 12))
-            state_pub.put(ms, arrays)
-            rgb = np.full((120, 160, 3), (step * 20) % 255, np.uint8)
-            frame_pub.put(m.Frame(episode_id="ep-view", step=step, robot="viewbot", camera=cam,
-                                  pose=ms.pose, T_world_cam=camera_pose(0, 0, 0, 0.88).tolist(),
-                                  camera_height_m=0.88),
-                          {"rgb": rgb, "depth": np.ones((120, 160), np.uint16)})
-            step += 1
-            time.sleep(0.15)
+        try:
+            while not stop.is_set():
+                ms, arrays = _state(step % 12, 0.2 * (step % 12))
+                state_pub.put(ms, arrays)
+                rgb = np.full((120, 160, 3), (step * 20) % 255, np.uint8)
+                frame_pub.put(m.Frame(episode_id="ep-view", step=step, robot="viewbot", camera=cam,
+                                      pose=ms.pose, T_world_cam=camera_pose(0, 0, 0, 0.88).tolist(),
+                                      camera_height_m=0.88),
+                              {"rgb": rgb, "depth": np.ones((120, 160), np.uint16)})
+                step += 1
+                stop.wait(0.15)    # a robot's pace: the stream's rate, not a synchronisation
+        except BaseException as exc:  # reported by the test's own thread below
+            failed.append(exc)
 
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
@@ -87,13 +91,13 @@ def test_viewer_page_connects_and_canvas_changes():
             page.wait_for_function("Number(document.getElementById('map').dataset.frames) >= 2", timeout=30000)
             first = page.evaluate("document.getElementById('map').toDataURL()")
             page.wait_for_function("Number(document.getElementById('map').dataset.frames) >= 6", timeout=30000)
-            time.sleep(0.5)
             second = page.evaluate("document.getElementById('map').toDataURL()")
             assert first != second, "map canvas did not change while map states streamed"
             assert "white bed" in page.inner_text("#goal")
             page.wait_for_function("document.getElementById('rgb').src.startsWith('data:image/jpeg')", timeout=20000)
             ARTIFACTS.mkdir(exist_ok=True)
             page.screenshot(path=str(ARTIFACTS / "viewer-synthetic.png"), full_page=True)
+            assert not failed, f"the feeder failed: {failed[0]!r}"
     finally:
         stop.set()
         feeder.join(5)

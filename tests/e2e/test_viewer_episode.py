@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import importlib.util
 import threading
-import time
 from pathlib import Path
 
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, LaunchError, free_port_offset, stack_ports
+from contextnav.launcher import Launcher, free_port_offset, stack_ports
 
 pytestmark = pytest.mark.timeout(420)
 ARTIFACTS = Path(__file__).parents[2] / "artifacts"
@@ -23,10 +22,8 @@ _spec.loader.exec_module(browser)
 
 
 def _offset() -> int:
-    try:
-        return free_port_offset(41000, 56000)
-    except LaunchError:
-        pytest.skip("no free block of loopback ports")
+    # No free block of loopback ports is a broken machine: LaunchError fails the test, it does not skip.
+    return free_port_offset(41000, 56000)
 
 
 def test_viewer_follows_a_live_episode(tmp_path):
@@ -56,14 +53,13 @@ def test_viewer_follows_a_live_episode(tmp_path):
             page.wait_for_function("Number(document.getElementById('map').dataset.frames) >= 2", timeout=90000)
             first = page.evaluate("document.getElementById('map').toDataURL()")
             page.wait_for_function("Number(document.getElementById('map').dataset.frames) >= 8", timeout=90000)
-            time.sleep(1.0)
             second = page.evaluate("document.getElementById('map').toDataURL()")
             assert first != second, "the map canvas did not change while the episode ran"
             assert "lamp" in page.inner_text("#goal").lower()
             assert page.inner_text("#state").strip() not in ("", "-")
             page.wait_for_function("document.getElementById('rgb').src.startsWith('data:image/jpeg')", timeout=30000)
             th.join(240)
-            time.sleep(0.5)
+            assert not th.is_alive(), "the episode did not end within 240 s"
             ARTIFACTS.mkdir(exist_ok=True)
             page.screenshot(path=str(ARTIFACTS / "viewer-episode.png"), full_page=True)
         runner.close()
