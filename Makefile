@@ -5,8 +5,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
+REPEAT ?= 3
 
-.PHONY: install run test clean llm-server
+.PHONY: install run test test-repeat clean llm-server
 
 install: $(STAMP)
 
@@ -26,6 +27,14 @@ run: install
 
 test: install llm-server
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# Flakiness gate: the contract and end-to-end tests $(REPEAT) times in a row (default 3); the first
+# failing pass stops it. A race that passes most of the time shows up here, not in a single `make test`.
+test-repeat: install llm-server
+	@t0=$$(date +%s); for i in $$(seq 1 $(REPEAT)); do \
+	  echo "== test-repeat: pass $$i of $(REPEAT)"; \
+	  $(PY) -m pytest -q tests/contract tests/e2e $(PYTEST_ARGS) || { echo "== test-repeat: pass $$i failed"; exit 1; }; \
+	done; echo "== test-repeat: $(REPEAT) passes green in $$(( $$(date +%s) - t0 )) s"
 
 # llama-cpp-python (OpenAI-compatible server) + the SmolLM2-135M GGUF for the goal parser's llm-backend
 # end-to-end test. The source build takes ~10 min on 2 cores; the import check makes it a no-op once

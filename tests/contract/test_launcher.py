@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from contextnav.launcher import START_ORDER, LaunchError, free_port_offset
+from contextnav.launcher import START_ORDER, free_port_offset
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
 pytestmark = pytest.mark.timeout(240)
@@ -21,10 +21,8 @@ ROOT = Path(__file__).parents[2]
 
 
 def _offset() -> int:
-    try:
-        return free_port_offset(2000, 20000)
-    except LaunchError:
-        pytest.skip("no free block of ports on loopback")
+    # No free block of loopback ports is a broken machine: LaunchError fails the test, it does not skip.
+    return free_port_offset(2000, 20000)
 
 
 def _alive(pid: int) -> bool:
