@@ -10,6 +10,7 @@ import pytest
 from contextnav.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.messages import Action
+from tests.helpers import eventually
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -41,7 +42,9 @@ def _quiet_then_flood(a, sub) -> None:
     noisy = a.publisher("cnav/noisy/action")
     assert quiet.wait_matched(5) and noisy.wait_matched(5)
     quiet.put(_act("quiet", 0))
-    _wait_accounted(sub, 1)
+    # Queued, not merely accounted for: a sample dropped on arrival is counted too, and then a later
+    # absence could not be told apart from an eviction.
+    eventually(lambda: len(sub) == 1 and sub.counts.dropped == 0, "the quiet sample queued")
     for i in range(200):
         noisy.put(_act("noisy", i))
     _wait_accounted(sub, 201)
