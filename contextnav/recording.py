@@ -113,6 +113,28 @@ def read(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[st
             yield channel.topic, message.data, message.log_time / 1e9
 
 
+def recorded_keys(path: str | Path, topics: list[str] | None = None) -> list[str]:
+    """The keys (MCAP topics) a recording holds, or those of ``topics`` it holds."""
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    keys = {c.topic for c in summary.channels.values()} if summary is not None else {k for k, _, _ in read(path)}
+    return sorted(k for k in keys if topics is None or k in topics)
+
+
+def wait_for_subscribers(bus: Bus, keys: list[str], timeout_s: float) -> list[str]:
+    """Wait until a subscriber on each of ``keys`` is known to ``bus``'s session (a put before that is
+    silently lost), at most ``timeout_s`` in all; returns the keys still without one."""
+    pubs = {k: bus.publisher(k) for k in keys}
+    deadline = time.monotonic() + timeout_s
+    try:
+        for p in pubs.values():
+            p.wait_matched(max(0.0, deadline - time.monotonic()))
+        return [k for k, p in pubs.items() if not p.matched]
+    finally:
+        for p in pubs.values():
+            p.close()
+
+
 def replay(bus: Bus, path: str | Path, speed: float = 1.0, topics: list[str] | None = None,
            stop: threading.Event | None = None) -> int:
     """Republish a recording with its original inter-message timing (scaled by ``speed``; 0 = as fast as

@@ -51,13 +51,10 @@ def received_until(sub: Any, done: Callable[[list[Any]], bool], what: str, timeo
 def matched(bus: Any, keys: list[str], timeout_s: float = 10.0) -> None:
     """Wait until subscribers on ``keys`` are known to ``bus``'s session (publishers declared there match;
     they are closed again), so that a plain put from that session reaches them from now on."""
-    pubs = [bus.publisher(k) for k in keys]
-    try:
-        for p in pubs:
-            assert p.wait_matched(timeout_s), f"no subscriber matched {p.key} within {timeout_s:.0f} s"
-    finally:
-        for p in pubs:
-            p.close()
+    from contextnav.recording import wait_for_subscribers
+
+    unheard = wait_for_subscribers(bus, keys, timeout_s)
+    assert not unheard, f"no subscriber matched {unheard} within {timeout_s:.0f} s"
 
 
 def wait_queryable(session: zenoh.Session, key: str, timeout_s: float = 10.0) -> None:

@@ -20,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("file", help=".mcap file written by 'contextnav record'")
     r.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast, 0 = no waiting)")
     r.add_argument("--topic", action="append", default=None, help="only these keys (repeatable)")
-    r.add_argument("--wait", type=float, default=1.0, help="seconds to let subscribers be discovered first")
+    r.add_argument("--wait", type=float, default=1.0,
+                   help="at most this many seconds for a subscriber of each recorded key to be discovered")
     r.set_defaults(func=run_replay)
 
 
@@ -64,15 +65,20 @@ def run_replay(args: argparse.Namespace) -> int:
     from mcap.exceptions import McapError
 
     from contextnav.errors import CliError
-    from contextnav.recording import replay
+    from contextnav.recording import recorded_keys, replay, wait_for_subscribers
     from services.common.bus import Bus, BusError, BusSettings
 
     if args.speed < 0:
         raise CliError("--speed must be >= 0")
     stop = _stop_on_signals()
     try:
+        keys = recorded_keys(args.file, args.topic)
         with Bus(BusSettings(), "replay") as bus:
-            time.sleep(max(0.0, args.wait))
+            # A handshake, not a pause: each recorded key's subscribers known before its first put.
+            unheard = wait_for_subscribers(bus, keys, max(0.0, args.wait))
+            if unheard:
+                print(f"no subscriber for {len(unheard)} of {len(keys)} keys after {args.wait:g} s "
+                      f"(e.g. {unheard[0]}); replaying anyway", file=sys.stderr)
             n = replay(bus, args.file, args.speed, args.topic, stop)
     except FileNotFoundError:
         raise CliError(f"no such file: {args.file}") from None

@@ -14,7 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from contextnav.launcher import free_port
-from contextnav.recording import RecordStats, read, record, replay
+from contextnav.recording import McapRecorder, RecordStats, read, record, recorded_keys, replay
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode
 from tests.helpers import eventually, matched
@@ -139,3 +139,25 @@ def test_record_cli_stops_on_sigint_and_errors_are_one_line(tmp_path):
             _, stderr = proc.communicate(timeout=60)
             assert proc.returncode == 2 and words in stderr, (args, stderr)
             assert len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr
+
+
+def test_replay_cli_waits_for_subscribers_then_sends_everything(tmp_path, samples):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    path = tmp_path / "in.mcap"
+    rec = McapRecorder(path)
+    sent = [(f"cnav/r4/test/{type(msg).__name__}", encode(msg, arrays)) for msg, arrays in samples[:4]]
+    for k, (key, payload) in enumerate(sent):
+        rec.add(key, payload, 1000.0 + 0.01 * k)
+    rec.close()
+    assert recorded_keys(path) == sorted(k for k, _ in sent)
+    with Bus(BusSettings(mode="router", listen=[endpoint], connect=[]), "router") as hub:
+        sub = hub.subscribe_raw("cnav/r4/**")
+        env = {**os.environ, "CNAV_ZENOH_MODE": "client", "CNAV_ZENOH_CONNECT": endpoint}
+        # --wait is the most it waits for the subscribers; with the router's subscription known at once,
+        # every message arrives (a put made before that would be lost, which a fixed pause only hoped to avoid).
+        r = subprocess.run([sys.executable, "-m", "contextnav.cli", "replay", str(path), "--speed", "0",
+                            "--wait", "30"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=90)
+        assert r.returncode == 0 and r.stdout.startswith("replayed 4 messages"), r.stderr
+        assert "no subscriber" not in r.stderr
+        got = [sub.get(timeout_s=10) for _ in sent]
+    assert [(k, p) for k, p, _ in got] == sent
