@@ -77,21 +77,25 @@ class McapRecorder:
 
 
 def record(bus: Bus, path: str | Path, key: str = "cnav/**", stop: threading.Event | None = None,
-           duration_s: float | None = None, on_message: Callable[[RecordStats], None] | None = None) -> RecordStats:
-    """Subscribe to ``key`` and write everything to ``path`` until ``stop`` is set or ``duration_s``."""
+           duration_s: float | None = None, on_message: Callable[[RecordStats], None] | None = None,
+           max_messages: int | None = None) -> RecordStats:
+    """Subscribe to ``key`` and write everything to ``path`` until ``stop`` is set, ``duration_s`` has
+    passed or ``max_messages`` are written."""
     stop = stop or threading.Event()
     sub = bus.subscribe_raw(key, maxsize=8192)
     rec = McapRecorder(path)
     t_end = None if duration_s is None else time.monotonic() + duration_s
     try:
-        while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+        while not stop.is_set() and (t_end is None or time.monotonic() < t_end) and \
+                (max_messages is None or rec.stats.messages < max_messages):
             item = sub.get(timeout_s=0.2)
             if item is None:
                 continue
             rec.add(*item)
             if on_message:
                 on_message(rec.stats)
-        while (item := sub.get(timeout_s=0.0)) is not None:  # what arrived before the stop
+        while (max_messages is None or rec.stats.messages < max_messages) and \
+                (item := sub.get(timeout_s=0.0)) is not None:  # what arrived before the stop
             rec.add(*item)
     finally:
         rec.close()
@@ -107,6 +111,28 @@ def read(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[st
         reader = make_reader(fh)
         for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
             yield channel.topic, message.data, message.log_time / 1e9
+
+
+def recorded_keys(path: str | Path, topics: list[str] | None = None) -> list[str]:
+    """The keys (MCAP topics) a recording holds, or those of ``topics`` it holds."""
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    keys = {c.topic for c in summary.channels.values()} if summary is not None else {k for k, _, _ in read(path)}
+    return sorted(k for k in keys if topics is None or k in topics)
+
+
+def wait_for_subscribers(bus: Bus, keys: list[str], timeout_s: float) -> list[str]:
+    """Wait until a subscriber on each of ``keys`` is known to ``bus``'s session (a put before that is
+    silently lost), at most ``timeout_s`` in all; returns the keys still without one."""
+    pubs = {k: bus.publisher(k) for k in keys}
+    deadline = time.monotonic() + timeout_s
+    try:
+        for p in pubs.values():
+            p.wait_matched(max(0.0, deadline - time.monotonic()))
+        return [k for k, p in pubs.items() if not p.matched]
+    finally:
+        for p in pubs.values():
+            p.close()
 
 
 def replay(bus: Bus, path: str | Path, speed: float = 1.0, topics: list[str] | None = None,

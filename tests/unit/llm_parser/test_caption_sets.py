@@ -42,24 +42,23 @@ def test_forms_set_covers_every_form() -> None:
     assert all(r["negated_attributes"] for r in by_form["negated-attribute"])
 
 
-@pytest.mark.parametrize("name, floors", [
-    # Floors reached (dev: 1.0 / 1.0 / 1.0; hold-out: 0.98 / 1.0 / 1.0), with a little slack.
-    ("captions.jsonl", {"relation_f1": 0.97, "context_f1": 0.97, "color_accuracy": 0.97}),
-    ("holdout.jsonl", {"relation_f1": 0.93, "context_f1": 0.95, "color_accuracy": 0.95}),
-    # Issue 17's acceptance on the forms set (reached: 1.0 everywhere), its hold-out with some slack.
-    ("forms.jsonl", {"relation_f1": 0.95, "color_accuracy": 0.95, "context_f1": 0.95, "part_f1": 0.9,
-                     "negation_f1": 0.9}),
-    ("forms_holdout.jsonl", {"relation_f1": 0.9, "color_accuracy": 0.9, "context_f1": 0.9, "part_f1": 0.8,
-                             "negation_f1": 0.8}),
-    ("forms_blind.jsonl", {"relation_f1": 0.9, "color_accuracy": 0.9, "context_f1": 0.9, "part_f1": 0.8,
-                           "negation_f1": 0.8}),
-])
-def test_scores_reach_floor(name: str, floors: dict[str, float]) -> None:
-    rows = load_rows(DATA / name)
+def test_every_dev_row_parses_to_its_annotation() -> None:
+    # The rules backend is written against the dev set, and each row's annotation is the parse it must
+    # give: any difference is a regression (listed). The hold-out sets measure generalisation; they have
+    # no definitional target, so their scores are reported by `contextnav bench parser`, not floored here.
+    rows = load_rows(DATA / "captions.jsonl")
+    s = score((r, P.parse(_goal(r))) for r in rows)
+    assert s.errors == [], s.errors[:10]
+    assert s.summary()["relation_f1"] == 1.0
+
+
+def test_forms_dev_set_meets_the_issue_acceptance() -> None:
+    # The bar is the issue's own (relation F1 and colour accuracy >= 0.95, no relation phrase parsed to
+    # zero relations), not today's score minus slack.
+    rows = load_rows(DATA / "forms.jsonl")
     s = score((r, P.parse(_goal(r))) for r in rows)
     summary = s.summary()
-    for key, floor in floors.items():
-        assert summary[key] >= floor, (key, summary, s.errors[:10])
+    assert summary["relation_f1"] >= 0.95 and summary["color_accuracy"] >= 0.95, (summary, s.errors[:10])
     assert summary["rows_without_relation"] == 0, [e for e in s.errors if e.get("no_relation")]
 
 
@@ -89,7 +88,8 @@ def test_scorer_counts_parts_negations_and_rows_without_relation() -> None:
 
 @pytest.mark.timeout(120)
 def test_sim_captions_parse_back_to_ground_truth() -> None:
-    sim = pytest.importorskip("services.sim.episodes", reason="the simulator's episode generator is not present")
+    from services.sim import episodes as sim
+
     tp = fp = fn = 0
     misses = []
     for split in sim.SPLITS:
