@@ -257,7 +257,7 @@ class EpisodeRunner:
             key = inst.id
             if self._approach_best.get(key, (math.inf, 0))[0] - travel_m > 0.1:
                 self._approach_best[key] = (travel_m, self.steps)
-            best_t, since = self._approach_best[key]
+            _, since = self._approach_best[key]
             if self.steps - since >= self.cfg.approach_stall_steps:
                 if (travel_m <= self.cfg.approach_stall_stop_m and in_room) or arrived:
                     return Decision(ActionType.STOP, EpisodeState.STOPPED,

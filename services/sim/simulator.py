@@ -18,16 +18,15 @@ import numpy as np
 
 from services.common.messages import EpisodeResult, TruthObject
 from services.sim.episodes import Episode
+from services.sim.furnish import SceneObject
 from services.sim.geodesic import lookup
 from services.sim.metrics import score
 from services.sim.motion import AgentPose
 from services.sim.motion import step as motion_step
-from services.sim.render import CameraSpec, RenderedFrame, Renderer
-from services.sim.furnish import SceneObject
 from services.sim.objects import SYNONYMS
+from services.sim.render import CameraSpec, RenderedFrame, Renderer
 from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
 from services.sim.settings import RendererChoice
-
 
 # The target counts as "in view" in a frame where it covers at least this share of the pixels (0.1%: about
 # 300 px at 640x480, 43 px at 240x180): enough for a detector to have a chance, not a sliver at the border.

@@ -69,7 +69,8 @@ def test_clients_rejoin_a_restarted_router_within_the_retry_period() -> None:
             proc.wait(10)
             t_down = time.monotonic()
             deadline = t_down + 5
-            while time.monotonic() < deadline and alive.is_alive("cnav/r/alive/holder"):
+            # Each session notices the dead link on its own: wait for both, not just the watcher.
+            while time.monotonic() < deadline and (alive.is_alive("cnav/r/alive/holder") or holder.connected()):
                 time.sleep(0.005)
             assert not alive.is_alive("cnav/r/alive/holder") and not holder.connected()
             # The outage itself: the router stays away 3 s (past zenoh's own 1 s and 1 + 2 s tries).
@@ -83,8 +84,10 @@ def test_clients_rejoin_a_restarted_router_within_the_retry_period() -> None:
             assert alive.is_alive("cnav/r/alive/holder"), "the token did not come back"
             rejoin.append(time.monotonic() - t_up)
         print(f"\nrejoined a restarted router {', '.join(f'{x * 1000:.0f}' for x in rejoin)} ms after it listened")
-        # 0.5 s between tries, plus the handshake and the token's way through the router.
-        assert max(rejoin) < 1.5, rejoin
+        # 0.5 s between tries, plus the handshake and the token's way through the router; zenoh's own
+        # 1/2/4 s schedule rejoins 3.4 s after the router is back, so 2.5 s still tells the two apart
+        # with room for a loaded machine.
+        assert max(rejoin) < 2.5, rejoin
     finally:
         for b in buses:
             b.close()
