@@ -52,7 +52,7 @@ def server(tmp_path_factory: pytest.TempPathFactory):
                             stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}/v1"
     try:
-        deadline = time.monotonic() + 90
+        deadline = time.monotonic() + 300     # a hang guard: loading is seconds on an idle machine
         while True:
             if proc.poll() is not None:
                 pytest.fail("llama_cpp.server exited: " + log_path.read_text(errors="replace")[-2000:])
@@ -62,7 +62,7 @@ def server(tmp_path_factory: pytest.TempPathFactory):
             except httpx.HTTPError:
                 pass
             if time.monotonic() > deadline:
-                pytest.fail("llama_cpp.server did not answer within 90 s")
+                pytest.fail("llama_cpp.server did not answer within 300 s")
             time.sleep(0.5)
         yield proc, url
     finally:
@@ -75,7 +75,10 @@ def server(tmp_path_factory: pytest.TempPathFactory):
 
 
 def _settings(url: str, **kw) -> Settings:
-    return Settings(llm_url=url, llm_model="smollm2-135m", **{"llm_timeout_s": 60.0, "llm_max_tokens": 96, **kw})
+    # The time limits are hang guards, not speed checks: on a loaded 2-core machine one call of this
+    # model has been seen to take over a minute (3 tokens/s), and a call that times out falls back to
+    # rules, which would fail the llm-backend checks for a reason that is not the client's.
+    return Settings(llm_url=url, llm_model="smollm2-135m", **{"llm_timeout_s": 300.0, "llm_max_tokens": 96, **kw})
 
 
 def _in_caption(goal: ParsedGoal) -> None:
@@ -92,7 +95,7 @@ def _in_caption(goal: ParsedGoal) -> None:
 @no_llama
 @no_gguf
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(1800)
 def test_real_server_parse_validate_cache(server) -> None:
     _, url = server
     p = LLMParser(_settings(url))
@@ -116,7 +119,7 @@ def test_real_server_parse_validate_cache(server) -> None:
 @no_llama
 @no_gguf
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(1800)
 def test_real_server_truncated_replies_are_retried_then_fall_back(server) -> None:
     _, url = server
     p = LLMParser(_settings(url, llm_max_tokens=16))  # too few tokens for a complete JSON reply
