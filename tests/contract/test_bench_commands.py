@@ -30,7 +30,7 @@ def _json(capsys: pytest.CaptureFixture, run, **kw) -> dict:
 
 
 def test_bench_sim(capsys) -> None:
-    kw = dict(frames=4, width=64, height=48, episodes=1, seed=7, threads=1)
+    kw = {"frames": 4, "width": 64, "height": 48, "episodes": 1, "seed": 7, "threads": 1}
     out = _json(capsys, bench_sim.run, **kw)
     assert (out["width"], out["height"], out["episodes"]) == (64, 48, 1) and out["triangles"] > 0
     assert out["frames_per_s"] > 0 and 0 < out["frame_ms_median"] <= out["frame_ms_p95"]
@@ -55,7 +55,8 @@ def test_bench_mapping_run() -> None:
 
 
 def test_bench_perception_sim_backend(capsys) -> None:
-    kw = dict(backend="sim", size="tiny", device="auto", frames=2, warmup=1, width=160, height=120, seed=0)
+    kw = {"backend": "sim", "size": "tiny", "device": "auto", "frames": 2, "warmup": 1, "width": 160, "height": 120,
+          "seed": 0}
     out = _json(capsys, bench_perception.run, **kw)
     assert (out["backend"], out["frames"], out["width_px"], out["height_px"]) == ("sim", 2, 160, 120)
     assert out["frame_source"] == "services.sim renders"
