@@ -49,6 +49,7 @@ class RobotSession:
         self.states = 0
         self.last_seen_s = time.monotonic()
         self.last_timings_ms: dict[str, float] = {}
+        self.last_state: Output | None = None      # the newest map state, sent again on a repeated frame
 
     # ---- episodes -------------------------------------------------------------------------------
     def _drop(self, reason: str, why: str = "") -> list[Output]:
@@ -65,6 +66,7 @@ class RobotSession:
         self.frames.clear()
         self.pending.clear()
         self.geo_step = self.sem_step = -1
+        self.last_state = None
         if self.goal is not None and self.goal.episode_id != episode_id:
             self.goal = None
 
@@ -108,6 +110,11 @@ class RobotSession:
         if not self._current_or_new(frame.episode_id):
             return self._drop("stale_episode", frame.episode_id)
         if frame.step <= self.geo_step:
+            if frame.step == self.geo_step and self.last_state is not None and self.last_state[0].step == frame.step:
+                # The current frame again: someone (the runner after a restart) is still waiting for its
+                # map state, which may have reached nobody (a planner paused in degraded mode): send it again.
+                self._drop("duplicate", f"frame {frame.step}: map state sent again")
+                return [self.last_state]
             return self._drop("duplicate" if frame.step == self.geo_step else "late", f"frame {frame.step}")
         try:
             fd = prepare_frame(frame, arrays, self.params)
@@ -164,6 +171,7 @@ class RobotSession:
         msg.timings_ms["total_ms"] = float(geo.get("geometry_ms", 0.0) + (time.perf_counter() - t0) * 1000.0)
         self.last_timings_ms = dict(msg.timings_ms)
         self.states += 1
+        self.last_state = (msg, out)
         # Frames up to this step are done with.
         for s in [s for s in self.frames if s < dets.step]:
             del self.frames[s]

@@ -135,3 +135,17 @@ def test_restarted_episode_gets_a_fresh_map(views):
     back = views[0][0].model_copy(update={"stamp_s": _time.time() + 3.0})
     s.on_frame(back, views[0][1])
     assert s.episode_id == "ep" and s.drops["stale_episode"] == 0
+
+
+def test_the_current_frame_again_sends_its_map_state_again(views):
+    """The runner re-sends the current frame when a restarted service left the loop waiting; the map
+    state of that step may have reached nobody (the planner was paused), so it goes out again, once per
+    repeat, and an older frame is still only late."""
+    s = _session()
+    s.on_frame(*views[0][:2])
+    first = s.on_detections(*views[0][2:])
+    assert [m.step for m, _ in first] == [0]
+    again = s.on_frame(*views[0][:2])
+    assert again == first and s.drops["duplicate"] == 1
+    s.on_frame(*views[1][:2])                              # frame 1 seen, its map state not made yet
+    assert s.on_frame(*views[1][:2]) == [] and s.drops["duplicate"] == 2
