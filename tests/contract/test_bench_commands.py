@@ -30,11 +30,8 @@ def _json(capsys: pytest.CaptureFixture, run, **kw) -> dict:
 
 
 def test_bench_sim(capsys) -> None:
-<<<<<<< HEAD
-    kw = dict(frames=4, width=64, height=48, episodes=1, seed=7, threads=1, renderer=None, compare=False)
-=======
-    kw = {"frames": 4, "width": 64, "height": 48, "episodes": 1, "seed": 7, "threads": 1}
->>>>>>> test-suite
+    kw = {"frames": 4, "width": 64, "height": 48, "episodes": 1, "seed": 7, "threads": 1, "renderer": None,
+          "compare": False}
     out = _json(capsys, bench_sim.run, **kw)
     assert (out["width"], out["height"], out["episodes"]) == (64, 48, 1) and out["triangles"] > 0
     assert out["frames_per_s"] > 0 and 0 < out["frame_ms_median"] <= out["frame_ms_p95"]
