@@ -135,17 +135,24 @@ def stack(tmp_path_factory):
         launcher.down()
 
 
+def _run_in_background(split: str, n: int, out: Path, ep: Endpoints, robot: str
+                       ) -> tuple[threading.Thread, dict[str, Any]]:
+    """``contextnav run`` of ``split`` in a started thread; its summary lands in ``box["s"]``."""
+    box: dict[str, Any] = {}
+    runner = threading.Thread(target=lambda: box.update(s=run(split, n, 0, "contextnav", [], out, ep,
+                                                              robot=robot, log=print)))
+    runner.start()
+    return runner, box
+
+
 def test_kill_router_mid_episode_every_service_reconnects_each_episode_once(stack, tmp_path: Path) -> None:
     launcher, ep, run_dir = stack
     ids = generate(ep, "router-kill", 3, 30)
     robot = "fault-router"
     watch = Actions(ep, robot)
     out = tmp_path / "results.jsonl"
-    box: dict[str, Any] = {}
-    runner = threading.Thread(target=lambda: box.update(s=run("router-kill", 3, 0, "contextnav", [], out, ep,
-                                                              robot=robot, log=print)))
+    runner, box = _run_in_background("router-kill", 3, out, ep, robot)
     t0 = time.monotonic()
-    runner.start()
     try:
         # Mid-episode: the second episode, at step 4 or later (its initial look: it never stops there).
         hit = watch.wait(lambda t, k: k[1] == ids[1] and k[2] >= 4, 240)
@@ -219,11 +226,8 @@ def test_kill_sim_mid_episode_of_a_generated_split_is_rerun_and_scored_once(stac
     robot = "fault-sim"
     watch = Actions(ep, robot)
     out = tmp_path / "results.jsonl"
-    box: dict[str, Any] = {}
-    runner = threading.Thread(target=lambda: box.update(s=run("sim-kill", 2, 0, "contextnav", [], out, ep,
-                                                              robot=robot, log=print)))
+    runner, box = _run_in_background("sim-kill", 2, out, ep, robot)
     t0 = time.monotonic()
-    runner.start()
     try:
         victim = ids[0]
         hit = watch.wait(lambda t, k: k[1] == victim and k[2] >= 4, 240)
