@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from bench.stats import summarize, table
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 
 
 def _frame(width: int, height: int, step: int = 0):
@@ -138,7 +138,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
 
     if args.quick:
         args.reps, args.n, args.burst = 5, 20, 30

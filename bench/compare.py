@@ -62,7 +62,7 @@ def paired(a_rows: list[dict[str, Any]], b_rows: list[dict[str, Any]]) -> dict[s
 
 def _read(path: Path) -> list[dict[str, Any]]:
     from bench.closed_loop import read_results
-    from contextnav.errors import CliError
+    from stack.errors import CliError
 
     if path.is_dir():
         path = path / "results.jsonl"
@@ -84,7 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.stats import table
-    from contextnav.errors import CliError
+    from stack.errors import CliError
 
     res = paired(_read(args.a), _read(args.b))
     if not res:

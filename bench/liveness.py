@@ -66,7 +66,7 @@ def _wait(cond, timeout_s: float, what: str) -> None:
 
 def token_kill_latencies(kills: int, timeout_s: float = 30.0) -> list[float]:
     """Seconds from SIGKILL of a token holder to its token's withdrawal at the router, per kill."""
-    from contextnav.launcher import free_port
+    from stack.launcher import free_port
     from services.common.bus import Bus, BusSettings
     from services.common.keys import Keys, all_alive
 
@@ -94,7 +94,7 @@ def planner_degrade_latencies(kills: int, timeout_s: float = 30.0) -> list[float
     (the holder is restarted, and the planner resumed, between kills)."""
     from fastapi.testclient import TestClient
 
-    from contextnav.launcher import free_port
+    from stack.launcher import free_port
     from services.common import messages as m
     from services.common.bus import Bus, BusSettings
     from services.common.keys import Keys
@@ -149,7 +149,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.stats import summarize, table
-    from contextnav.errors import CliError
+    from stack.errors import CliError
 
     if not 1 <= args.kills <= 1000:
         raise CliError("--kills must be within 1..1000")

@@ -334,7 +334,7 @@ def run(frames: int = 30, seed: int = 3, instances: int = 50, width: int = 640, 
 
 
 def _main(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
 
     if args.frames < 1 or args.instances < 0:
         raise CliError("--frames must be >= 1 and --instances >= 0")

@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
     from services.llm_parser.backends.llm import LLMParser
     from services.llm_parser.backends.rules import RulesParser
     from services.llm_parser.evaluation import load_rows, score, score_by_form

@@ -97,7 +97,7 @@ def _frames(args: argparse.Namespace, n: int) -> tuple[list, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.errors import CliError
+    from stack.errors import CliError
     from services.common.codec import encode
     from services.common.messages import AttributeType
     from services.perception.backends.base import FrameInput

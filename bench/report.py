@@ -99,7 +99,7 @@ class Plan:
 
 def make_plan(args: argparse.Namespace) -> Plan:
     from bench.report_plan import SIZES, capped, select_rows
-    from contextnav.cli import CliError
+    from stack.errors import CliError
 
     size = SIZES["quick" if args.quick else "default"]
     keys = [k.strip() for item in args.rows for k in item.split(",") if k.strip()] or list(size.rows)
@@ -204,7 +204,7 @@ class RunState:
 
 def start_stack(plan: Plan, port_offset: int | None, say: Any):
     """A Launcher running the whole stack with the simulator empty (splits are added over HTTP)."""
-    from contextnav.launcher import Launcher, free_port_offset, stack_ports
+    from stack.launcher import Launcher, free_port_offset, stack_ports
 
     zport, ports = stack_ports(free_port_offset() if port_offset is None else port_offset)
     env = {"CNAV_SIM_N": "0", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_RELIABLE_FRAMES": "true",
@@ -379,8 +379,8 @@ def run_all(args: argparse.Namespace) -> int:
     from bench.closed_loop import Endpoints, RunError
     from bench.report_probe import LoopProbe
     from bench.report_write import write_report
-    from contextnav.cli import CliError
-    from contextnav.launcher import LaunchError
+    from stack.errors import CliError
+    from stack.launcher import LaunchError
 
     plan = make_plan(args)
     say = (lambda s: print(s, file=sys.stderr, flush=True))

@@ -76,7 +76,7 @@ def walk(scene: Scene, renderer: Renderer, frames: int, sample_every: int = 0) -
 
 
 def check_size(args: argparse.Namespace) -> None:
-    from contextnav.errors import CliError
+    from stack.errors import CliError
 
     if args.frames < 1 or args.episodes < 1:
         raise CliError("--frames and --episodes must be >= 1")

@@ -79,7 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
     from services.planner.relations import check_triples
     from services.planner.verification import check_extrinsic
 

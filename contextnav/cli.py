@@ -18,7 +18,7 @@ import sys
 from typing import Sequence
 
 import contextnav.commands as _commands
-from contextnav.errors import CliError
+from stack.errors import CliError
 
 __all__ = ["CliError", "build_parser", "main"]
 

@@ -18,6 +18,7 @@ COPY pyproject.toml README.md ./
 COPY services ./services
 COPY contextnav ./contextnav
 COPY bench ./bench
+COPY stack ./stack
 RUN pip install ".[${EXTRAS}]"
 
 RUN useradd --create-home --uid 10001 cnav

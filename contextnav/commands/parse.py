@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _goal(obj: dict, where: str):
-    from contextnav.cli import CliError
+    from stack.errors import CliError
     from services.llm_parser.goal_text import GoalText, GoalTextError
 
     allowed = {"text", "target", "intrinsic_text", "extrinsic_text", "backend"}
@@ -43,7 +43,7 @@ def _goal(obj: dict, where: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
     from services.llm_parser.goal_text import GoalTextError
     from services.llm_parser.parser import GoalParser
 

@@ -33,7 +33,7 @@ def _stop_on_signals() -> threading.Event:
 
 
 def run_record(args: argparse.Namespace) -> int:
-    from contextnav.errors import CliError
+    from stack.errors import CliError
     from contextnav.recording import record
     from services.common.bus import Bus, BusError, BusSettings
 
@@ -64,7 +64,7 @@ def run_record(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     from mcap.exceptions import McapError
 
-    from contextnav.errors import CliError
+    from stack.errors import CliError
     from contextnav.recording import recorded_keys, replay, wait_for_subscribers
     from services.common.bus import Bus, BusError, BusSettings
 

@@ -35,7 +35,7 @@ def _check(obj: object) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
 
     if args.batch:
         bad = 0

@@ -55,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
 
     from bench.closed_loop import ABLATIONS, Endpoints, RunError
     from bench.closed_loop import run as run_loop
-    from contextnav.cli import CliError
-    from contextnav.launcher import Launcher, LaunchError, Stack, _alive, stack_ports
+    from stack.errors import CliError
+    from stack.launcher import Launcher, LaunchError, Stack, _alive, stack_ports
     from services.common.settings import LOOPBACK
 
     ablations = sorted({a.strip() for item in args.ablation for a in item.split(",") if a.strip()})

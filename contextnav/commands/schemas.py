@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
+    from stack.errors import CliError
     from services.common.messages import ALL_MESSAGES, PROTOCOL_VERSION
 
     out = Path(args.out)

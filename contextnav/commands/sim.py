@@ -14,7 +14,7 @@ import json
 import math
 from pathlib import Path
 
-from contextnav.errors import CliError
+from stack.errors import CliError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

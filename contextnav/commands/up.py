@@ -31,8 +31,8 @@ def _detach(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from contextnav.cli import CliError
-    from contextnav.launcher import LaunchError, Stack, _alive
+    from stack.errors import CliError
+    from stack.launcher import LaunchError, Stack, _alive
 
     run_dir = Path(args.run_dir)
     existing = Stack.load(run_dir)
@@ -71,8 +71,8 @@ def _detach(args: argparse.Namespace) -> int:
 
 
 def run_up(args: argparse.Namespace) -> int:
-    from contextnav.cli import CliError
-    from contextnav.launcher import START_ORDER, Launcher, LaunchError, stack_ports
+    from stack.errors import CliError
+    from stack.launcher import START_ORDER, Launcher, LaunchError, stack_ports
 
     if args.detach:
         return _detach(args)
@@ -121,7 +121,7 @@ def run_up(args: argparse.Namespace) -> int:
 
 
 def run_down(args: argparse.Namespace) -> int:
-    from contextnav.launcher import down
+    from stack.launcher import down
 
     stack = down(args.run_dir)
     if stack is None:

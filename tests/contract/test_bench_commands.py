@@ -17,7 +17,7 @@ from bench import mapping as bench_mapping
 from bench import perception as bench_perception
 from bench import sim as bench_sim
 from bench.liveness import lease_s
-from contextnav.errors import CliError
+from stack.errors import CliError
 from services.mapping.settings import MapParams
 
 pytestmark = pytest.mark.timeout(240)

@@ -13,7 +13,7 @@ import pytest
 import zenoh
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings, Subscription
 from services.common.codec import encode

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode

@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from contextnav.launcher import START_ORDER, free_port_offset
+from stack.launcher import START_ORDER, free_port_offset
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
 pytestmark = pytest.mark.timeout(240)

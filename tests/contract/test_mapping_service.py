@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from bench.mapping import BoxBuilding, make_detections, make_frame
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
 from services.common.messages import ActiveGoal, DepthEncoding, MapLayer, MapState, ParsedGoal

@@ -12,7 +12,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.messages import ParsedGoal
 from services.llm_parser.service import build_app
 from services.llm_parser.settings import Settings

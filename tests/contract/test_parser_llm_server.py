@@ -19,7 +19,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.messages import ParsedGoal
 from services.llm_parser.backends.llm import LLMParser
 from services.llm_parser.goal_text import GoalText

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.geometry import camera_pose
 from services.common.keys import Keys

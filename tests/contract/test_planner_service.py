@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from contextnav.recording import McapRecorder, RecordStats, read, record, recorded_keys, replay
 from services.common.bus import Bus, BusSettings
 from services.common.codec import encode

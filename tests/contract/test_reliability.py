@@ -18,7 +18,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from bench.liveness import lease_s, token_kill_latencies
-from contextnav.launcher import Launcher, Proc, free_port
+from stack.launcher import Launcher, Proc, free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys, all_alive, parse_alive

@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 
 pytestmark = pytest.mark.timeout(120)

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import BusSettings
 from services.sim.episodes import generate
 from services.sim.service import build_app

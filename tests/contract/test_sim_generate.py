@@ -12,7 +12,7 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys
 from services.common.messages import Action, ActionType, EpisodeResult, Frame

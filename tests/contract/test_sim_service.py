@@ -7,7 +7,7 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.codec import depth_from_wire
 from services.common.keys import Keys

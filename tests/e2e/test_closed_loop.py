@@ -23,7 +23,7 @@ import pytest
 import services.sim.service as sim_service
 from bench.closed_loop import Endpoints, read_results, run
 from contextnav.demo import run_demo
-from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from stack.launcher import Launcher, free_port_offset, stack_ports
 from services.sim.episodes import generate
 
 pytestmark = [pytest.mark.timeout(420), pytest.mark.slow]

@@ -22,7 +22,7 @@ import pytest
 
 from bench.closed_loop import Endpoints, read_results, run
 from bench.liveness import lease_s
-from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from stack.launcher import Launcher, free_port_offset, stack_ports
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys

@@ -10,7 +10,7 @@ import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from stack.launcher import Launcher, free_port_offset, stack_ports
 from contextnav.recording import RecordStats, read, record, replay
 from services.common.bus import Bus, BusSettings
 from tests.helpers import eventually, matched

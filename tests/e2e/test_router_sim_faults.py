@@ -25,7 +25,7 @@ import httpx
 import pytest
 
 from bench.closed_loop import Endpoints, read_results, run
-from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from stack.launcher import Launcher, free_port_offset, stack_ports
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.keys import Keys, all_alive, parse_alive

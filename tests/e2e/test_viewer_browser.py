@@ -12,7 +12,7 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common import messages as m
 from services.common.bus import Bus, BusSettings
 from services.common.geometry import camera_pose

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from bench.closed_loop import Endpoints, EpisodeRunner, options_for
-from contextnav.launcher import Launcher, free_port_offset, stack_ports
+from stack.launcher import Launcher, free_port_offset, stack_ports
 
 pytestmark = pytest.mark.timeout(420)
 ARTIFACTS = Path(__file__).parents[2] / "artifacts"

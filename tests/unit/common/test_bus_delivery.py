@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import BUS_MISSED, Bus, BusSettings, topic_of
 from services.common.messages import Action
 

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.messages import Action
 from tests.helpers import eventually

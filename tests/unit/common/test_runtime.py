@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from contextnav.launcher import free_port
+from stack.launcher import free_port
 from services.common.bus import Bus, BusSettings
 from services.common.http import ServiceState
 from services.common.keys import all_alive

@@ -28,7 +28,7 @@ import httpx
 
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT, LOOPBACK
 
-log = logging.getLogger("contextnav.launcher")
+log = logging.getLogger("stack.launcher")
 
 START_ORDER: tuple[str, ...] = ("sim", "llm_parser", "perception", "mapping", "planner")
 ENV_PREFIX = {"sim": "SIM", "llm_parser": "LLM_PARSER", "perception": "PERCEPTION", "mapping": "MAPPING",
