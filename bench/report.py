@@ -204,16 +204,23 @@ class RunState:
 
 def start_stack(plan: Plan, port_offset: int | None, say: Any):
     """A Launcher running the whole stack with the simulator empty (splits are added over HTTP)."""
+    return launch_stack(plan.out / "stack", plan.width_px, plan.height_px, plan.workers * len(plan.configs) + 2,
+                        port_offset, say)
+
+
+def launch_stack(run_dir: Path, width_px: int, height_px: int, robots: int, port_offset: int | None, say: Any,
+                 extra_env: dict[str, str] | None = None):
+    """The whole stack on free loopback ports, the simulator empty, for up to ``robots`` robot namespaces."""
     from stack.launcher import Launcher, free_port_offset, stack_ports
 
     zport, ports = stack_ports(free_port_offset() if port_offset is None else port_offset)
     env = {"CNAV_SIM_N": "0", "CNAV_SIM_SPLIT": "coin-seen", "CNAV_SIM_RELIABLE_FRAMES": "true",
-           "CNAV_SIM_WIDTH_PX": str(plan.width_px), "CNAV_SIM_HEIGHT_PX": str(plan.height_px),
+           "CNAV_SIM_WIDTH_PX": str(width_px), "CNAV_SIM_HEIGHT_PX": str(height_px),
            "CNAV_PLANNER_VIEWER": "false",
-           # One robot per (configuration, worker), all in rotation: mapping must keep every robot's session
-           # (an evicted session loses its active goal, and that episode stalls).
-           "CNAV_MAPPING_MAX_ROBOTS": str(plan.workers * len(plan.configs) + 2)}
-    launcher = Launcher(plan.out / "stack", zport, ports, extra_env=env, health_timeout_s=180)
+           # Mapping must keep every robot's session (an evicted session loses its active goal, and that
+           # episode stalls).
+           "CNAV_MAPPING_MAX_ROBOTS": str(robots), **(extra_env or {})}
+    launcher = Launcher(run_dir, zport, ports, extra_env=env, health_timeout_s=180)
     say(f"starting the stack (logs in {launcher.run_dir}/logs)")
     launcher.up(progress=False)
     return launcher

@@ -21,6 +21,7 @@ from fastapi import FastAPI, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import Counter, Histogram
 
+from services.common.budget import measure
 from services.common.bus import Bus, BusSettings, Publisher, Subscription
 from services.common.http import ServiceState, create_app, serve
 from services.common.keys import MAP_LAYERS, Keys, all_robots, robot_of
@@ -97,18 +98,20 @@ class MappingService:
         if robot is None:
             return
         t0 = time.perf_counter()
-        with self.locks.setdefault(robot, threading.Lock()):
-            outs = self.session(robot).on_frame(r.msg, r.arrays)
-        self._publish_states(robot, outs, t0)
+        with measure("mapping", "frame"):
+            with self.locks.setdefault(robot, threading.Lock()):
+                outs = self.session(robot).on_frame(r.msg, r.arrays)
+            self._publish_states(robot, outs, t0)
 
     def _on_detections(self, r) -> None:
         robot = self._robot(r.key)
         if robot is None:
             return
         t0 = time.perf_counter()
-        with self.locks.setdefault(robot, threading.Lock()):
-            outs = self.session(robot).on_detections(r.msg, r.arrays)
-        self._publish_states(robot, outs, t0)
+        with measure("mapping", "detections"):
+            with self.locks.setdefault(robot, threading.Lock()):
+                outs = self.session(robot).on_detections(r.msg, r.arrays)
+            self._publish_states(robot, outs, t0)
 
     def _publish_states(self, robot: str, outs: list, t0: float) -> None:
         for msg, arrays in outs:

@@ -24,6 +24,7 @@ from fastapi.responses import JSONResponse, Response
 from prometheus_client import Counter, Histogram
 from pydantic import BaseModel, Field, TypeAdapter, ValidationError
 
+from services.common.budget import Span
 from services.common.bus import Bus, BusSettings, Publisher
 from services.common.http import ServiceState, create_app, serve
 from services.common.keys import Keys, all_robots, robot_of
@@ -104,15 +105,19 @@ class PerceptionBus:
         frames = self.frames.latest_per_key()
         if first is not None and first.key not in frames:
             frames[first.key] = first
+        span = Span()
         for key, f in frames.items():
             if (robot := self._robot(key)) is not None:
                 self._pub(robot)  # declared early so it has matched by the time it publishes
                 self.engine.on_frame(robot, f.msg, f.arrays)
-        for out in self.engine.step():
+        outs = self.engine.step()
+        for out in outs:
             self._pub(out.robot).put(out.msg, out.arrays, _ENCODINGS)
             FRAMES_PROCESSED.labels(self.engine.backend.name).inc()
             for stage, ms in out.msg.timings_ms.items():
                 STAGE_MS.labels(stage).observe(ms)
+        if outs:
+            span.record("perception", "frames")
 
     def _on_vqa(self, req: VQARequest, arrays: dict[str, np.ndarray], key: str) -> tuple[VQAReply, None]:
         reply = self.engine.vqa(req, arrays.get("mask"), robot=self._robot(key))

@@ -39,6 +39,7 @@ from fastapi.responses import JSONResponse
 from prometheus_client import Counter, Histogram
 from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_validator
 
+from services.common.budget import measure
 from services.common.bus import Bus, BusError, BusSettings, Publisher
 from services.common.codec import CodecError
 from services.common.http import ServiceState, create_app, require_token, serve
@@ -434,7 +435,8 @@ class Planner:
         if got is None:
             self._republish_idle()
             return
-        self.handle_state(got.key, got.msg, got.arrays)
+        with measure("planner", "decide"):
+            self.handle_state(got.key, got.msg, got.arrays)
 
     # ---- degraded mode ----------------------------------------------------------------------------
     def _check_liveness(self) -> None:

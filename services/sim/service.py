@@ -30,6 +30,7 @@ from typing import Any
 from fastapi import Depends, FastAPI, HTTPException, Query
 from pydantic import BaseModel, ConfigDict, Field
 
+from services.common.budget import measure
 from services.common.bus import Bus, BusSettings, Publisher
 from services.common.codec import depth_to_wire
 from services.common.http import ServiceState, create_app, require_token, serve
@@ -239,14 +240,15 @@ class SimService:
         if got.msg.robot != robot:
             self.sim.count_drop("robot_mismatch")
             return
-        s = self.sim.apply(robot, got.msg.episode_id, got.msg.step, got.msg.action.value)
-        if s is None:
-            return
-        if s.result is not None:
-            self.keep_trajectory(s)
-            self.publish_result(s.result)
-        else:
-            self.publish_frame(s)
+        with measure("sim", "step"):
+            s = self.sim.apply(robot, got.msg.episode_id, got.msg.step, got.msg.action.value)
+            if s is None:
+                return
+            if s.result is not None:
+                self.keep_trajectory(s)
+                self.publish_result(s.result)
+            else:
+                self.publish_frame(s)
 
     def keep_trajectory(self, s: RobotSession, keep: int = 4096) -> None:
         self.trajectories[(s.episode.episode_id, s.robot)] = list(s.trajectory)
