@@ -46,7 +46,8 @@ def _codec_rows(width: int, height: int, reps: int) -> list[dict]:
 
     frame, arrays = _frame(width, height), _arrays(width, height)
     rows = []
-    for label, enc in [("raw", {}), ("depth zlib", {"depth": "zlib"}), ("rgb jpeg + depth png",
+    for label, enc in [("raw", {}), ("depth lz4", {"depth": "lz4"}), ("depth zlib", {"depth": "zlib"}),
+                       ("rgb jpeg + depth png",
                                                                          {"rgb": "jpeg", "depth": "png"})]:
         t_enc, t_dec = [], []
         size = 0

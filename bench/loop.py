@@ -186,13 +186,18 @@ def window_figures(steps: dict, t_a: float, t_b: float, robots: int) -> dict[str
             f0 = rec.stamps.get("frame")
             if nxt is not None and f0 is not None and "frame" in nxt.stamps and t_a <= f0 <= t_b:
                 step_ms.append((nxt.stamps["frame"] - f0) * 1000.0)
+    from bench.report_probe import latency_samples
+
+    inside = {k: v for k, v in steps.items() if t_a <= v.stamps.get("frame", 0.0) <= t_b}
+    stages = {group: {name: percentile(vals, 50) for name, vals in sorted(rows.items())}
+              for group, rows in latency_samples(inside).items() if group in ("perception", "mapping", "loop")}
     total = sum(per_robot.values())
     span = max(t_b - t_a, 1e-9)
     return {"steps": total, "window_s": round(span, 2), "steps_per_s": round(total / span, 2),
             "steps_per_s_per_robot": round(total / span / max(robots, 1), 2),
             "steps_per_s_by_robot": {r: round(c / span, 2) for r, c in sorted(per_robot.items())},
             "step_ms_p50": percentile(step_ms, 50), "step_ms_p95": percentile(step_ms, 95),
-            "step_samples": len(step_ms)}
+            "step_samples": len(step_ms), "stage_ms_p50": stages}
 
 
 def run_loop(args: argparse.Namespace) -> int:
@@ -278,6 +283,8 @@ def format_table(out: dict[str, Any]) -> str:
         spans = ", ".join(f"{s} {row[f'{s}_cpu_ms']} / {row[f'{s}_wall_ms']} (x{row[f'{s}_per_step']})"
                           for s in stages)
         lines.append(f"| {name} | {row.get('process_cpu_ms', '-')} | {spans or '-'} |")
+    for group, rows in out.get("stage_ms_p50", {}).items():
+        lines.append(f"{group} stages, median ms: " + ", ".join(f"{k} {v}" for k, v in rows.items()))
     if out["errors"]:
         lines += ["", f"errors ({len(out['errors'])}): " + "; ".join(out["errors"][:3])]
     return "\n".join(lines)

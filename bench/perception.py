@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         backend.attribute(f, mask, "Is the dresser white?", AttributeType.COLOR, "white")
         t3 = time.perf_counter()
         msg, arrays = to_detections("bench", f, goal, res, backend.name)
-        encode(msg, arrays, {"masks": "zlib", "similarity": "zlib"})
+        encode(msg, arrays, {"masks": "lz4", "similarity": "lz4"})
         t4 = time.perf_counter()
         if k < args.warmup:
             continue

@@ -24,7 +24,7 @@ LOOP_ROWS = (("sim step (action -> next frame)", "simulator step (apply action, 
              ("frame -> detections", "frame -> detections (perception turnaround)"),
              ("detections -> map state", "detections -> map state (mapping turnaround)"),
              ("whole step (frame -> next frame)", "whole step (frame t -> frame t+1)"))
-BUS_ROWS = (("frame", "Frame (RGB raw + depth zlib)"), ("detections", "Detections (masks + similarity)"),
+BUS_ROWS = (("frame", "Frame (RGB raw + depth lz4)"), ("detections", "Detections (masks + similarity)"),
             ("map_state", "MapState (grids, compressed)"), ("action", "Action"), ("status", "EpisodeStatus"))
 
 

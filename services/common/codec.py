@@ -5,7 +5,8 @@ Wire format (little-endian), version 1::
     b"CNAV" | u8 version | u32 header_len | header JSON (UTF-8) | array blobs, back to back
 
 The header JSON is ``{"type": ModelName, "header": {...}, "arrays": [{"name", "dtype", "shape",
-"encoding", "nbytes"}, ...]}``. ``encoding`` is ``raw`` (C-order bytes), ``zlib`` (deflated raw bytes),
+"encoding", "nbytes"}, ...]}``. ``encoding`` is ``raw`` (C-order bytes), ``lz4`` (an LZ4 block of the raw
+bytes, no size prefix: the size follows from dtype and shape), ``zlib`` (deflated raw bytes),
 ``png`` (lossless; uint8/uint16 images) or ``jpeg`` (lossy; uint8 RGB). Every decode checks the magic,
 lengths, dtype and shape against the message's ``ARRAYS`` table and validates the header model, and
 raises :class:`CodecError` with a one-line reason on any mismatch.
@@ -18,6 +19,7 @@ import struct
 import zlib
 from typing import Any, Literal, TypeVar
 
+import lz4.block
 import numpy as np
 from pydantic import ValidationError
 
@@ -29,7 +31,8 @@ _PREFIX = struct.Struct("<4sBI")
 MAX_HEADER_BYTES = 4 * 1024 * 1024
 MAX_ARRAY_ELEMENTS = 64 * 1024 * 1024
 
-Encoding = Literal["raw", "zlib", "png", "jpeg"]
+Encoding = Literal["raw", "lz4", "zlib", "png", "jpeg"]
+ENCODINGS: tuple[str, ...] = ("raw", "lz4", "zlib", "png", "jpeg")
 M = TypeVar("M", bound=Message)
 
 _ALLOWED_DTYPES = {"uint8", "bool", "uint16", "int16", "int32", "float16", "float32", "float64", "int64"}
@@ -42,6 +45,10 @@ class CodecError(ValueError):
 def _encode_array(arr: np.ndarray, encoding: Encoding, jpeg_quality: int) -> bytes:
     if encoding == "raw":
         return np.ascontiguousarray(arr).tobytes()
+    if encoding == "lz4":
+        # LZ4 costs 10-30x less CPU than zlib level 1 at a similar ratio on these images (depth, ids, masks,
+        # similarity; docs/performance.md), which matters on loopback where bytes are nearly free.
+        return lz4.block.compress(np.ascontiguousarray(arr), store_size=False)
     if encoding == "zlib":
         return zlib.compress(np.ascontiguousarray(arr).tobytes(), 1)
     import cv2  # local: only image payloads need OpenCV
@@ -66,13 +73,18 @@ def _decode_array(blob: memoryview, meta: dict[str, Any]) -> np.ndarray:
     dtype = np.dtype(meta["dtype"])
     shape = tuple(meta["shape"])
     enc = meta["encoding"]
-    if enc in ("raw", "zlib"):
-        raw = bytes(blob) if enc == "raw" else _inflate(blob, int(np.prod(shape)) * dtype.itemsize)
+    if enc in ("raw", "zlib", "lz4"):
         expected = int(np.prod(shape)) * dtype.itemsize
+        if enc == "lz4":
+            raw: bytes | bytearray | memoryview = _lz4_inflate(blob, expected)
+        else:
+            raw = blob if enc == "raw" else _inflate(blob, expected)
         if len(raw) != expected:
             raise CodecError(f"array {meta['name']!r}: {len(raw)} bytes for shape {shape} {dtype} "
                              f"(expected {expected})")
-        return np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
+        arr = np.frombuffer(raw, dtype=dtype).reshape(shape)
+        # One copy at most: a raw or zlib array views read-only bytes; an lz4 one owns its bytearray.
+        return arr if enc == "lz4" else arr.copy()
     if enc in ("png", "jpeg"):
         import cv2
 
@@ -86,6 +98,13 @@ def _decode_array(blob: memoryview, meta: dict[str, Any]) -> np.ndarray:
                              f"header says {dtype} {shape}")
         return np.ascontiguousarray(img)
     raise CodecError(f"array {meta['name']!r}: unknown encoding {enc!r}")
+
+
+def _lz4_inflate(blob: memoryview, size: int) -> bytearray:
+    try:
+        return lz4.block.decompress(blob, uncompressed_size=size, return_bytearray=True)
+    except lz4.block.LZ4BlockError as exc:
+        raise CodecError(f"corrupt lz4 data: {exc}") from None
 
 
 def _inflate(blob: memoryview, limit: int) -> bytes:
@@ -174,7 +193,7 @@ def decode(payload: bytes | bytearray | memoryview, model: type[M]) -> tuple[M, 
     try:
         got = {m["name"]: (str(np.dtype(m["dtype"])), tuple(m["shape"])) for m in metas}
         for m in metas:
-            if m["dtype"] not in _ALLOWED_DTYPES or m["encoding"] not in ("raw", "zlib", "png", "jpeg") \
+            if m["dtype"] not in _ALLOWED_DTYPES or m["encoding"] not in ENCODINGS \
                     or not isinstance(m["nbytes"], int) or m["nbytes"] < 0:
                 raise CodecError(f"array {m.get('name')!r}: bad dtype/encoding/nbytes")
     except (KeyError, TypeError) as exc:

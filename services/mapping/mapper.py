@@ -288,4 +288,4 @@ class Mapper:
         return msg, arrays
 
 
-MAP_STATE_ENCODINGS = {"navigable": "zlib", "rooms": "zlib", "walls": "zlib", "explored": "zlib", "value": "zlib"}
+MAP_STATE_ENCODINGS = {"navigable": "lz4", "rooms": "lz4", "walls": "lz4", "explored": "lz4", "value": "lz4"}

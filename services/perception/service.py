@@ -42,7 +42,7 @@ FRAMES_PROCESSED = Counter("cnav_perception_frames_total", "Frames processed", [
 STAGE_MS = Histogram("cnav_perception_stage_ms", "Per-frame stage latency, ms", ["stage"],
                      buckets=(1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000))
 VQA_TOTAL = Counter("cnav_perception_vqa_total", "VQA requests", ["kind", "ok"])
-_ENCODINGS = {"masks": "zlib", "similarity": "zlib"}
+_ENCODINGS = {"masks": "lz4", "similarity": "lz4"}
 MAX_SIDE_PX = 4096
 
 

@@ -49,9 +49,9 @@ class Settings(ServiceSettings):
     render_threads: int = Field(default=0, ge=0, le=64, description="Threads building the ray caster's "
                                 "acceleration structure (0 = all cores); the rasteriser's are Mesa's "
                                 "LP_NUM_THREADS")
-    rgb_encoding: Literal["raw", "zlib", "png", "jpeg"] = "raw"
-    depth_encoding: Literal["raw", "zlib", "png"] = "zlib"
-    truth_encoding: Literal["raw", "zlib"] = "zlib"
+    rgb_encoding: Literal["raw", "lz4", "zlib", "png", "jpeg"] = "raw"
+    depth_encoding: Literal["raw", "lz4", "zlib", "png"] = "lz4"
+    truth_encoding: Literal["raw", "lz4", "zlib"] = "lz4"
     reliable_frames: bool = Field(default=False, description="Frames with BLOCK congestion control (lock-step "
                                   "benchmarks on a loaded machine); default DROP as DESIGN.md says")
 

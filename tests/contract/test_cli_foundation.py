@@ -43,4 +43,4 @@ def test_bench_bus_quick_json():
     out = json.loads(r.stdout)
     assert out["latency_received"] == out["latency_sent"] == 20
     assert out["one_way_latency_ms"]["median"] > 0 and out["throughput_frames_per_s"] > 0
-    assert {row["encoding"] for row in out["codec"]} == {"raw", "depth zlib", "rgb jpeg + depth png"}
+    assert {row["encoding"] for row in out["codec"]} == {"raw", "depth lz4", "depth zlib", "rgb jpeg + depth png"}

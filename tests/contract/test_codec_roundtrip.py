@@ -16,7 +16,7 @@ def test_every_message_type_has_a_sample(samples):
     assert {type(s) for s, _ in samples} >= set(m.ALL_MESSAGES)
 
 
-@pytest.mark.parametrize("encoding", ["raw", "zlib"])
+@pytest.mark.parametrize("encoding", ["raw", "lz4", "zlib"])
 def test_roundtrip_every_message(samples, encoding):
     for msg, arrays in samples:
         payload = encode(msg, arrays, {k: encoding for k in arrays})
@@ -39,6 +39,31 @@ def test_rgb_png_lossless_and_jpeg_close(samples):
     jpg = decode(encode(frame, {"rgb": smooth, "depth": arrays["depth"]}, {"rgb": "jpeg"}), m.Frame)[1]
     assert jpg["rgb"].shape == smooth.shape
     assert np.abs(jpg["rgb"].astype(int) - smooth.astype(int)).mean() < 3.0
+
+
+def test_decoded_arrays_are_writable_and_own_no_payload(samples):
+    # Consumers update decoded arrays in place; none may alias the (immutable) payload bytes.
+    frame, arrays = samples[0]
+    for enc in ("raw", "lz4", "zlib"):
+        payload = encode(frame, arrays, {k: enc for k in arrays})
+        _, back = decode(payload, m.Frame)
+        for name, arr in back.items():
+            assert arr.flags.writeable, (enc, name)
+            arr.flat[0] = arr.flat[0]
+
+
+@pytest.mark.parametrize("cut", [1, 7])
+def test_corrupt_lz4_block(samples, cut):
+    frame, arrays = samples[0]
+    payload = encode(frame, arrays, {"depth": "lz4"})
+    head_len = struct.unpack_from("<I", payload, 5)[0]
+    head = json.loads(payload[9:9 + head_len])
+    depth = next(a for a in head["arrays"] if a["name"] == "depth")
+    start = 9 + head_len + sum(a["nbytes"] for a in head["arrays"][:head["arrays"].index(depth)])
+    broken = bytearray(payload)
+    broken[start:start + depth["nbytes"]] = bytes(depth["nbytes"] - cut) + b"\xff" * cut
+    with pytest.raises(CodecError, match="lz4|bytes for shape"):
+        decode(bytes(broken), m.Frame)
 
 
 def test_depth_wire_forms():
