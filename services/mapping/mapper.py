@@ -25,7 +25,7 @@ from services.mapping.obstacles import ObstacleMap
 from services.mapping.rooms import RoomSegmentation, segment_rooms
 from services.mapping.settings import MapParams
 from services.mapping.value_map import ValueMap, view_confidence
-from services.mapping.walls import WallMap, find_wall_planes, gate_wall_points
+from services.mapping.walls import WallMap, find_wall_planes, gate_wall_points, voxel_down
 
 LAYERS: tuple[str, ...] = ("obstacle", "explored", "value", "walls", "rooms", "instances", "frontiers")
 
@@ -117,6 +117,8 @@ class Mapper:
         self.version = 0
         self._derived: tuple[int, Derived] | None = None
         self.frames = 0
+        self.wall_runs = 0      # frames whose wall points went through RANSAC
+        self.wall_skips = 0     # frames with too little new surface for it
 
     @property
     def spec(self) -> GridSpec:
@@ -136,12 +138,21 @@ class Mapper:
         wsel = fd.subset(p.wall_stride_px)
         gated = gate_wall_points(fd.points[wsel], fd.cam_depth_m[wsel], p.wall_range_min_m, p.wall_range_max_m,
                                  p.wall_min_z_m, p.wall_max_z_m)
-        planes = find_wall_planes(
-            gated, voxel_m=p.wall_voxel_m, inlier_m=p.wall_inlier_m, min_inliers=p.wall_min_inliers,
-            max_iterations=p.wall_max_iterations, max_abs_nz=p.wall_max_abs_nz, max_planes=p.wall_max_planes,
-            max_attempts=p.wall_max_attempts, min_height_m=p.wall_min_height_m, min_length_m=p.wall_min_length_m,
-            min_column_m=p.wall_min_column_m, seed=fd.frame.step)
-        self.walls.add(planes)
+        pts = voxel_down(np.asarray(gated, np.float64), p.wall_voxel_m)
+        # Incremental walls: a frame whose points all lie where earlier runs already looked cannot add a
+        # wall (RANSAC over them found what there is); the work goes to frames that see new surface.
+        if self.wall_runs and self.walls.novel_points(pts) < p.wall_skip_novel_below:
+            self.wall_skips += 1
+        else:
+            planes = find_wall_planes(
+                pts, voxel_m=p.wall_voxel_m, inlier_m=p.wall_inlier_m, min_inliers=p.wall_min_inliers,
+                max_iterations=p.wall_max_iterations, max_abs_nz=p.wall_max_abs_nz, max_planes=p.wall_max_planes,
+                max_attempts=p.wall_max_attempts, min_height_m=p.wall_min_height_m,
+                min_length_m=p.wall_min_length_m, min_column_m=p.wall_min_column_m, seed=fd.frame.step,
+                voxelled=True)
+            self.walls.add(planes)
+            self.walls.mark_examined(pts)
+            self.wall_runs += 1
         t_walls = _ms(t0)
         self.frames += 1
         self.version += 1

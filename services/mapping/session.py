@@ -185,4 +185,5 @@ class RobotSession:
                 "state_step": self.sem_step, "map_states": self.states,
                 "instances": len(m.instances.landmarks) if m else 0,
                 "observations": len(m.instances.observations) if m else 0,
+                "wall_runs": m.wall_runs if m else 0, "wall_skips": m.wall_skips if m else 0,
                 "drops": dict(self.drops), "last_error": self.last_error, "timings_ms": self.last_timings_ms}

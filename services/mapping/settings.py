@@ -54,6 +54,10 @@ class MapParams(BaseSettings):
                                      "(the line where a plane cuts the ceiling) are not wall, m")
     wall_min_length_m: float = Field(default=0.3, ge=0, description="Planes shorter along the floor are dropped, m")
     wall_min_hits: int = Field(default=1, ge=1, description="Frames that must see a wall cell")
+    wall_skip_novel_below: int = Field(default=100, ge=0, description="Skip a frame's RANSAC when fewer of its "
+                                       "voxelled wall points than this fall where no earlier run looked (or "
+                                       "below a known wall's lowest point): 100 points of 4 cm voxels are "
+                                       "0.16 m2 of new surface, far below a wall's 400 inliers; 0 = never skip")
     lintel_min_z_m: float = Field(default=1.9, description="Wall cells seen only above this height are door "
                                                            "tops: they bound rooms but not line of sight, m")
 

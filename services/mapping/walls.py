@@ -76,15 +76,18 @@ def gate_wall_points(points_w: np.ndarray, depth_m: np.ndarray, range_min_m: flo
 def find_wall_planes(points_w: np.ndarray, *, voxel_m: float, inlier_m: float, min_inliers: int,
                      max_iterations: int, max_abs_nz: float, max_planes: int, max_attempts: int,
                      min_height_m: float, min_length_m: float, min_column_m: float = 0.3,
-                     seed: int = 0) -> list[WallPlane]:
+                     seed: int = 0, voxelled: bool = False) -> list[WallPlane]:
     """Iterative RANSAC for vertical planes in gated world points (N, 3), metres.
 
     Inliers are kept only where the plane is at least ``min_column_m`` tall (per ``voxel_m`` stretch
     along the wall); planes are kept when their kept inliers span ``min_height_m`` and ``min_length_m``.
+    ``voxelled``: the points are already :func:`voxel_down` ed with ``voxel_m``.
     """
     import open3d as o3d  # local: heavy, and only this stage needs it
 
-    pts = voxel_down(np.asarray(points_w, np.float64), voxel_m)
+    pts = np.asarray(points_w, np.float64)
+    if not voxelled:
+        pts = voxel_down(pts, voxel_m)
     planes: list[WallPlane] = []
     o3d.utility.random.seed(seed)
     for _ in range(max_attempts):
@@ -134,6 +137,27 @@ class WallMap:
         self.hits = np.zeros(shape, np.uint8)
         self.min_z_m = np.full(shape, np.inf, np.float32)
         self.orient = np.full(shape, NO_ORIENT, np.uint8)
+        self.examined = np.zeros(shape, bool)    # cells whose points some RANSAC run has looked at
+
+    def _flat(self, points_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        spec = self.grid.spec
+        i, j = spec.to_cell(points_w[:, 0], points_w[:, 1])
+        ok = spec.inside(i, j)
+        return i[ok] * spec.cols + j[ok], ok
+
+    def novel_points(self, points_w: np.ndarray, z_tol_m: float = 0.05) -> int:
+        """How many of a frame's wall points (world metres) no earlier RANSAC run can have explained:
+        those in a cell never examined, and those below the lowest wall point of a wall cell by more than
+        ``z_tol_m`` (they could turn a door top into a wall)."""
+        flat, ok = self._flat(points_w)
+        z = points_w[ok, 2]
+        fresh = ~self.examined.reshape(-1)[flat]
+        lower = (self.hits.reshape(-1)[flat] >= self.min_hits) & (z < self.min_z_m.reshape(-1)[flat] - z_tol_m)
+        return int(np.count_nonzero(fresh | lower))
+
+    def mark_examined(self, points_w: np.ndarray) -> None:
+        flat, _ = self._flat(points_w)
+        self.examined.reshape(-1)[flat] = True
 
     def add(self, planes: list[WallPlane]) -> int:
         """Rasterise a frame's planes; returns the number of cells touched."""
