@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 from prometheus_client import Counter
 
@@ -35,9 +36,23 @@ class Span:
         self.cpu0_s, self.wall0_s = time.thread_time(), time.perf_counter()
 
     def record(self, service: str, stage: str) -> None:
-        STEP_CPU_S.labels(service, stage).inc(max(0.0, time.thread_time() - self.cpu0_s))
-        STEP_WALL_S.labels(service, stage).inc(max(0.0, time.perf_counter() - self.wall0_s))
-        STEPS.labels(service, stage).inc()
+        cpu, wall, n = _children(service, stage)
+        cpu.inc(max(0.0, time.thread_time() - self.cpu0_s))
+        wall.inc(max(0.0, time.perf_counter() - self.wall0_s))
+        n.inc()
+
+
+_CHILDREN: dict[tuple[str, str], tuple[Any, Any, Any]] = {}
+
+
+def _children(service: str, stage: str) -> tuple[Any, Any, Any]:
+    # ``Counter.labels`` takes a lock and builds a key on every call: look each child up once.
+    key = (service, stage)
+    got = _CHILDREN.get(key)
+    if got is None:
+        got = _CHILDREN[key] = (STEP_CPU_S.labels(service, stage), STEP_WALL_S.labels(service, stage),
+                                STEPS.labels(service, stage))
+    return got
 
 
 @contextmanager

@@ -78,6 +78,8 @@ class EpisodeRunner:
         self.finished = False
         self.vqa_calls = 0
         self.vqa_failures = 0
+        self._field: tuple[bytes, CostMap, DistanceField] | None = None
+        self.field_reuses = 0     # steps whose cost map and travel field were those of the step before
         self.last_decision: Decision | None = None
         self._predicted_at: tuple[int, int] | None = None
         self._approach_best: dict[int, tuple[float, int]] = {}
@@ -118,6 +120,32 @@ class EpisodeRunner:
             self.finished = True
         return dec
 
+    def _travel_field(self, arrays: dict[str, np.ndarray], grid: GridSpec, x: float, y: float
+                      ) -> tuple[CostMap, DistanceField]:
+        """The cost map and the travel field from the agent; those of the step before when neither the map
+        (navigable, explored, grid), the blocked marks nor the agent's planning cell changed (a turn in
+        place that revealed nothing: about a quarter of the steps), since the fast-marching pass is the
+        planner's largest cost."""
+        import hashlib
+
+        nav, explored = arrays["navigable"], arrays.get("explored")
+        h = hashlib.blake2b(digest_size=16)
+        h.update(repr((grid, self.stuck.blocked_xy, nav.shape, None if explored is None else explored.shape)).encode())
+        h.update(np.ascontiguousarray(nav).data)
+        if explored is not None:
+            h.update(np.ascontiguousarray(explored).data)
+        key = h.digest()
+        if self._field is not None and self._field[0] == key and \
+                self._field[1].cell(x, y) == self._field[2].start_cell:
+            self.field_reuses += 1
+            costmap, field_ = self._field[1], self._field[2]
+            costmap.predicted_block = None
+            return costmap, field_
+        costmap = CostMap(nav, grid, self.cfg.motion, explored, self.stuck.blocked_xy)
+        field_ = DistanceField.from_agent(costmap, x, y)
+        self._field = (key, costmap, field_)
+        return costmap, field_
+
     def _decide(self, state: MapState, arrays: dict[str, np.ndarray], ask: Ask | None) -> Decision:
         g = state.grid
         grid = GridSpec(g.origin_x_m, g.origin_y_m, g.cell_m, g.rows, g.cols)
@@ -134,8 +162,7 @@ class EpisodeRunner:
             return Decision(ActionType.TURN_LEFT, st, f"initial look {self.explorer.turns_done}/"
                             f"{self.explorer.cfg.initial_turns}",
                             out.accepted.id if out.accepted else (out.focus.id if out.focus else None))
-        costmap = CostMap(arrays["navigable"], grid, self.cfg.motion, arrays.get("explored"), self.stuck.blocked_xy)
-        field_ = DistanceField.from_agent(costmap, x, y)
+        costmap, field_ = self._travel_field(arrays, grid, x, y)
         recover = self.stuck.recovery_action()
         if out.accepted is not None:
             dec = self._approach(out.accepted, field_, costmap, x, y, yaw, stop=True, rooms=rooms)

@@ -159,3 +159,25 @@ def test_a_frontier_beyond_the_reachable_floor_is_looked_at_from_its_edge() -> N
     far = [m.Frontier(id=0, x_m=5.5, y_m=2.0, size_cells=10, value=0.5, room_id=0)]   # 2.5 m: beyond reach
     r2 = EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
     assert "exploration exhausted" in r2.decide(ms(0, 1.0, 2.0, 0.0, [], far), a).reason
+
+
+def test_travel_field_is_reused_only_while_map_and_cell_are_unchanged() -> None:
+    cfg = EpisodeConfig(exploration=ExplorationConfig(initial_turns=0))
+    fr = [m.Frontier(id=0, x_m=5.0, y_m=3.0, size_cells=10, value=0.5, room_id=0)]
+    cached, fresh = EpisodeRunner(GOAL, m.PlannerOptions(), cfg), EpisodeRunner(GOAL, m.PlannerOptions(), cfg)
+    turn = {m.ActionType.TURN_LEFT: math.radians(30), m.ActionType.TURN_RIGHT: -math.radians(30)}
+    yaw, acts, fresh_acts = math.pi, [], []     # facing away from the frontier: it turns in place
+    for t in range(3):
+        d = cached.decide(ms(t, 1.0, 1.0, yaw, frontiers=fr), arrays())
+        fresh_acts.append(fresh.decide(ms(t, 1.0, 1.0, yaw, frontiers=fr), arrays()).action)
+        fresh._field = None                     # the other runner never reuses
+        acts.append(d.action)
+        assert d.action in turn
+        yaw += turn[d.action]
+    assert cached.field_reuses == 2 and fresh.field_reuses == 0
+    assert acts == fresh_acts
+    changed = arrays()
+    changed["navigable"][40:44, 30:90] = 0                                      # a new obstacle
+    cached.decide(ms(3, 1.0, 1.0, yaw, frontiers=fr), changed)
+    cached.decide(ms(4, 1.3, 1.0, yaw, frontiers=fr), changed)                  # moved to another cell
+    assert cached.field_reuses == 2
