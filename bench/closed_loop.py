@@ -48,6 +48,10 @@ class RunError(RuntimeError):
     """The run cannot go on (stack unreachable, split unknown, ...); the text says why."""
 
 
+class Aborted(RuntimeError):
+    """The episode in flight was ended on purpose (:meth:`EpisodeRunner.abort`); no result is written."""
+
+
 class Interrupted(RuntimeError):
     """The episode in flight lost its planner or simulator (their state is gone): run it again."""
 
@@ -167,6 +171,7 @@ class EpisodeRunner:
         self._status = self._bus.subscribe(Keys(self.robot).status, EpisodeStatus, maxsize=4096, drop_oldest=True)
         self._alive = self._bus.watch_alive(all_alive())
         self._stop = threading.Event()
+        self._abort = threading.Event()
         self._owners_seen: set[str] = set()     # episode owners with a live token when the attempt began
         self._seen_at_start: set[str] = set()   # every service with a live token when the attempt began
         self._expect_back: set[str] = set()     # after a router outage: every service to wait for
@@ -176,6 +181,12 @@ class EpisodeRunner:
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline and not set(EPISODE_OWNERS) <= self.services_alive():
             time.sleep(0.02)
+
+    def abort(self) -> None:
+        """End the episode in flight from another thread: its goal is cancelled and ``run_one`` raises
+        :class:`Aborted` within a quarter of a second (a time-boxed benchmark's last episodes)."""
+        self._abort.set()
+        self._cancel_interrupted()
 
     def close(self) -> None:
         self._stop.set()
@@ -335,6 +346,8 @@ class EpisodeRunner:
             return degraded_s + (now - degraded_since if degraded_since is not None else 0.0)
 
         while time.monotonic() - t0 < budget + paused_s(time.monotonic()):
+            if self._abort.is_set():
+                raise Aborted(f"{episode_id} aborted at step {max(last_step, 0)}")
             got = self._results.get(timeout_s=0.25)
             if got is not None and got.msg.episode_id == episode_id:
                 result = got.msg.model_dump(mode="json")

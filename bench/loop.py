@@ -4,10 +4,10 @@
                           [--seed S] [--max-steps K] [--json]
 
 One stack (router + the five services on free loopback ports, as ``bench all`` starts it) and one seeded
-episode set (``--split``, ``--seed``, every episode capped at ``--max-steps`` steps so that episodes turn
-over). Each robot runs the set's episodes in order, robot k starting at episode k, lock-step through the
-whole stack, until ``--duration-s`` has passed; the episodes in flight then finish. The measured window is
-``[warmup, duration]``: every figure counts only what happened inside it.
+episode set (``--split``, ``--seed``, ``--episodes``; ``--max-steps`` caps the step limit so that episodes turn
+over when capped). Each robot runs the set's episodes in order, robot k starting at episode k, lock-step
+through the whole stack, until ``--duration-s`` has passed; the episodes in flight are then aborted. The
+measured window is ``[warmup, duration]``: every figure counts only what happened inside it.
 
 Printed (``--json``: one object with the same names):
 
@@ -44,8 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--warmup-s", type=float, default=10.0, help="not measured at the start (default 10)")
     p.add_argument("--split", default="coin-seen", help="generator split (default coin-seen)")
     p.add_argument("--seed", type=int, default=0, help="episode-set seed (default 0)")
-    p.add_argument("--episodes", type=int, default=12, help="episodes in the set (default 12)")
-    p.add_argument("--max-steps", type=int, default=100, help="step limit of each episode (default 100)")
+    p.add_argument("--episodes", type=int, default=8, help="episodes in the set (default 8)")
+    p.add_argument("--max-steps", type=int, default=None, help="cap each episode's step limit (default: the "
+                                                               "split's own, 500 for coin-seen)")
     p.add_argument("--port-offset", type=int, default=None, help="add this to every default port "
                                                                  "(default: a free block)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -125,6 +126,7 @@ class Robots:
         self.lock = threading.Lock()
         self.episodes = 0
         self.errors: list[str] = []
+        self.runners: dict[int, Any] = {}
         self.threads = [threading.Thread(target=self._robot, args=(k,), name=f"loop-robot-{k}", daemon=True)
                         for k in range(n)]
 
@@ -134,7 +136,7 @@ class Robots:
         return self
 
     def _robot(self, k: int) -> None:
-        from bench.closed_loop import EpisodeRunner, options_for
+        from bench.closed_loop import Aborted, EpisodeRunner, options_for
 
         lap, i, runner = 0, k, None
         try:
@@ -142,8 +144,14 @@ class Robots:
                 if runner is None:
                     runner = EpisodeRunner(self.ep, f"loop{k}-{lap}", step_budget_s=self.step_budget_s,
                                            log=lambda s: None)
+                    with self.lock:
+                        self.runners[k] = runner
+                    if self.stopping.is_set():
+                        break
                 try:
                     runner.run_one(self.ids[i % len(self.ids)], options_for("contextnav", []))
+                except Aborted:
+                    break
                 except Exception as exc:   # noqa: BLE001 - counted; the run goes on
                     with self.lock:
                         self.errors.append(f"robot {k}: {type(exc).__name__}: {exc}")
@@ -158,8 +166,12 @@ class Robots:
                 runner.close()
 
     def stop(self, timeout_s: float) -> bool:
-        """Let the episodes in flight finish (up to ``timeout_s``); True when every robot stopped."""
+        """Abort the episodes in flight; True when every robot stopped within ``timeout_s``."""
         self.stopping.set()
+        with self.lock:
+            runners = list(self.runners.values())
+        for r in runners:
+            r.abort()
         deadline = time.monotonic() + timeout_s
         for t in self.threads:
             t.join(max(0.0, deadline - time.monotonic()))
@@ -224,8 +236,10 @@ def run_loop(args: argparse.Namespace) -> int:
     try:
         urls = launcher.stack.urls()
         ep = Endpoints(urls["sim"], urls["planner"], launcher.stack.zenoh_endpoint, os.environ.get("CNAV_API_TOKEN"))
-        body = {"split": args.split, "n": args.episodes, "seed": args.seed, "max_steps": args.max_steps,
-                "name": f"{args.split}-loop{args.max_steps}"}
+        body: dict[str, Any] = {"split": args.split, "n": args.episodes, "seed": args.seed,
+                                "name": f"{args.split}-loop"}
+        if args.max_steps is not None:
+            body.update(max_steps=args.max_steps, name=f"{args.split}-loop{args.max_steps}")
         r = httpx.post(f"{ep.sim_url}/episodes/generate", json=body, headers=ep.headers(), timeout=300)
         if r.status_code != 200:
             raise CliError(f"simulator refused the episode set: {r.status_code} {r.text[:200]}")
@@ -233,8 +247,9 @@ def run_loop(args: argparse.Namespace) -> int:
         health = httpx.get(f"{ep.sim_url}/health", timeout=10).json().get("details", {})
         probe = LoopProbe(launcher.stack.zenoh_endpoint)
         router_pid = next(p.pid for p in launcher.stack.procs if p.name == "router")
-        say(f"{args.robots} robot(s), {args.width_px}x{args.height_px}, {len(ids)} episodes of at most "
-            f"{args.max_steps} steps, {args.duration_s:.0f} s ({args.warmup_s:.0f} s warm-up)")
+        say(f"{args.robots} robot(s), {args.width_px}x{args.height_px}, {len(ids)} episodes"
+            f"{f' of at most {args.max_steps} steps' if args.max_steps else ''}, {args.duration_s:.0f} s "
+            f"({args.warmup_s:.0f} s warm-up)")
         robots = Robots(ep, ids, args.robots).start()
         t_start = time.monotonic()
         time.sleep(args.warmup_s)
@@ -244,8 +259,8 @@ def run_loop(args: argparse.Namespace) -> int:
             time.sleep(min(5.0, args.duration_s - (time.monotonic() - t_start)) if args.duration_s > 0 else 0)
             say(f"  {time.monotonic() - t_start:5.0f} s  episodes {robots.episodes}")
         t_b, b1, r1, c1 = time.time(), read_budgets(svc_urls), proc_cpu_s(router_pid), time.process_time()
-        if not robots.stop(timeout_s=args.max_steps * 5.0):
-            say("warning: an episode in flight did not finish; stopping the stack under it")
+        if not robots.stop(timeout_s=10.0):
+            say("warning: a robot did not stop within 10 s; stopping the stack under it")
         fig = window_figures(probe.snapshot(), t_a, t_b, args.robots)
         cpu = budget_table(b0, b1, fig["steps"])
         if r0 is not None and r1 is not None:

@@ -16,7 +16,7 @@ import numpy as np
 
 from services.common.geometry import GridSpec
 from services.common.messages import Frontier
-from services.mapping.grid import cells_of
+from services.mapping.grid import cells_of, component_box
 
 _CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 
@@ -54,11 +54,14 @@ def find_frontiers(navigable: np.ndarray, explored: np.ndarray, value: np.ndarra
     r = cells_of(spec, value_radius_m)
     seen = conf > 0
     out: list[Frontier] = []
+    lut = np.full(n, -1, np.int32)
     for c in range(1, n):
         size = int(stats[c, cv2.CC_STAT_AREA])
         if size < min_cells:
             continue
-        ii, jj = np.nonzero(comp == c)
+        rows, cols = component_box(stats, c)
+        ii, jj = np.nonzero(comp[rows, cols] == c)
+        ii, jj = ii + rows.start, jj + cols.start
         cx, cy = cents[c]  # (col, row)
         k = int(np.argmin((jj - cx) ** 2 + (ii - cy) ** 2))
         wi, wj = int(ii[k]), int(jj[k])
@@ -69,7 +72,7 @@ def find_frontiers(navigable: np.ndarray, explored: np.ndarray, value: np.ndarra
         val = float(value[i0:i1, j0:j1][disk_].max()) if disk_.any() else 0.0
         x, y = spec.to_world(wi, wj)
         fid = len(out)
-        labels_img[comp == c] = fid
+        lut[c] = fid
         out.append(Frontier(id=fid, x_m=float(x), y_m=float(y), size_cells=size, value=val,
                             room_id=room_of(float(x), float(y)) if room_of else -1))
-    return out, labels_img
+    return out, lut[comp]

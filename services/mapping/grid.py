@@ -90,3 +90,10 @@ class MapGrid:
         b = self._box
         return Window(max(0, b[0] - m), min(self.spec.rows, b[1] + m + 1),
                       max(0, b[2] - m), min(self.spec.cols, b[3] + m + 1))
+
+
+def component_box(stats: np.ndarray, c: int) -> tuple[slice, slice]:
+    """Row and column slices of component ``c``'s bounding box in OpenCV's ``connectedComponentsWithStats``
+    stats (columns LEFT, TOP, WIDTH, HEIGHT): per-component work on the box, not the whole window."""
+    x, y = int(stats[c, 0]), int(stats[c, 1])
+    return slice(y, y + int(stats[c, 3])), slice(x, x + int(stats[c, 2]))

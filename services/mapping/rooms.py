@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from services.common.geometry import GridSpec
-from services.mapping.grid import area_m2, cells_of
+from services.mapping.grid import area_m2, cells_of, component_box
 from services.mapping.walls import N_ORIENT_BINS, NO_ORIENT
 
 
@@ -98,7 +98,7 @@ def segment_rooms(explored: np.ndarray, barrier: np.ndarray, orient: np.ndarray,
     # One cell of dilation seals diagonal pin-holes between sparse wall samples (free space is 4-connected).
     closed = cv2.dilate(closed, np.ones((3, 3), np.uint8))
     free = ((explored > 0) & (closed == 0)).astype(np.uint8)
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
+    n, comp, stats, cents = cv2.connectedComponentsWithStats(free, connectivity=4)
     min_cells = room_min_m2 / (spec.cell_m * spec.cell_m)
     keep = [c for c in range(1, n) if stats[c, cv2.CC_STAT_AREA] >= min_cells]
     labels = np.full(free.shape, -1, np.int32)
@@ -109,7 +109,8 @@ def segment_rooms(explored: np.ndarray, barrier: np.ndarray, orient: np.ndarray,
     if previous is not None and previous.shape == free.shape:
         used: set[int] = set()
         for c in sorted(keep, key=lambda c: -stats[c, cv2.CC_STAT_AREA]):
-            prev = previous[comp == c]
+            box = component_box(stats, c)
+            prev = previous[box][comp[box] == c]
             prev = prev[prev >= 0]
             if len(prev):
                 ids, counts = np.unique(prev, return_counts=True)
@@ -130,8 +131,8 @@ def segment_rooms(explored: np.ndarray, barrier: np.ndarray, orient: np.ndarray,
     seg = RoomSegmentation(spec, labels)
     for c, rid in assign.items():
         a = int(stats[c, cv2.CC_STAT_AREA])
-        ii, jj = np.nonzero(comp == c)
-        x, y = spec.to_world(ii.mean(), jj.mean())
+        cx, cy = cents[c]      # mean (column, row) of the component's cells
+        x, y = spec.to_world(cy, cx)
         seg.areas_m2[rid] = float(area_m2(spec, a))
         seg.centroids_m[rid] = (float(x), float(y))
     return seg, next_id
