@@ -165,3 +165,17 @@ def test_blocked_marks_expire() -> None:
     assert st.blocked_xy == []                            # re-tested from the 6th on
     st.mark(2.0, 2.0)
     assert st.forget() == 1 and st.blocked_xy == []
+
+
+def test_block_pooling_matches_the_plain_block_mean_and_max() -> None:
+    from services.planner.motion import CostMap
+
+    rng = np.random.default_rng(1)
+    for shape in [(301, 341), (7, 5), (64, 64)]:
+        a = rng.random(shape) > 0.4
+        for f in (1, 2, 3):
+            r, c = a.shape
+            pad = np.pad(a.astype(np.float32), ((0, (-r) % f), (0, (-c) % f)))
+            blocks = pad.reshape(pad.shape[0] // f, f, pad.shape[1] // f, f)
+            np.testing.assert_allclose(CostMap._pool(a, f, "mean"), blocks.mean(axis=(1, 3)), atol=1e-6)
+            np.testing.assert_array_equal(CostMap._pool(a, f, "max"), blocks.max(axis=(1, 3)) > 0)
