@@ -162,7 +162,7 @@ class MappingService:
                 step, eid = max(s.geo_step, 0), s.episode_id or "none"
             for name, (spec, data) in layers.items():
                 msg = MapLayer(episode_id=eid, step=step, robot=robot, layer=MapLayerName(name), grid=grid_info(spec))
-                self._publisher(Keys(robot).map_layer(name), False).put(msg, {"data": data}, {"data": "zlib"})
+                self._publisher(Keys(robot).map_layer(name), False).put(msg, {"data": data}, {"data": "lz4"})
             self._last_layers[robot] = (now, m.version)
 
     # ---- views for HTTP -------------------------------------------------------------------------
