@@ -202,7 +202,7 @@ def window_figures(steps: dict, t_a: float, t_b: float, robots: int) -> dict[str
 
     inside = {k: v for k, v in steps.items() if t_a <= v.stamps.get("frame", 0.0) <= t_b}
     stages = {group: {name: percentile(vals, 50) for name, vals in sorted(rows.items())}
-              for group, rows in latency_samples(inside).items() if group in ("perception", "mapping", "loop")}
+              for group, rows in latency_samples(inside).items()}
     total = sum(per_robot.values())
     span = max(t_b - t_a, 1e-9)
     return {"steps": total, "window_s": round(span, 2), "steps_per_s": round(total / span, 2),
@@ -244,7 +244,6 @@ def run_loop(args: argparse.Namespace) -> int:
         if r.status_code != 200:
             raise CliError(f"simulator refused the episode set: {r.status_code} {r.text[:200]}")
         ids = r.json()["episode_ids"]
-        health = httpx.get(f"{ep.sim_url}/health", timeout=10).json().get("details", {})
         probe = LoopProbe(launcher.stack.zenoh_endpoint)
         router_pid = next(p.pid for p in launcher.stack.procs if p.name == "router")
         say(f"{args.robots} robot(s), {args.width_px}x{args.height_px}, {len(ids)} episodes"
@@ -259,6 +258,7 @@ def run_loop(args: argparse.Namespace) -> int:
             time.sleep(min(5.0, args.duration_s - (time.monotonic() - t_start)) if args.duration_s > 0 else 0)
             say(f"  {time.monotonic() - t_start:5.0f} s  episodes {robots.episodes}")
         t_b, b1, r1, c1 = time.time(), read_budgets(svc_urls), proc_cpu_s(router_pid), time.process_time()
+        health = httpx.get(f"{ep.sim_url}/health", timeout=10).json().get("details", {})
         if not robots.stop(timeout_s=10.0):
             say("warning: a robot did not stop within 10 s; stopping the stack under it")
         fig = window_figures(probe.snapshot(), t_a, t_b, args.robots)
@@ -286,18 +286,14 @@ def run_loop(args: argparse.Namespace) -> int:
 
 
 def format_table(out: dict[str, Any]) -> str:
+    from bench.report_write import budget_md
+
     lines = [f"bench loop: {out['robots']} robot(s) at {out['width_px']}x{out['height_px']}, "
              f"{out['window_s']} s measured, load {out['load_avg_start']} -> {out['load_avg_end']}",
              f"steps_per_s {out['steps_per_s']} (per robot {out['steps_per_s_per_robot']}), "
              f"step_ms p50 {out['step_ms_p50']} p95 {out['step_ms_p95']} ({out['step_samples']} steps), "
              f"renderer {out['renderer']}", "",
-             "| service | process CPU ms/step | step spans (CPU ms / wall ms per span, spans per step) |",
-             "|---|---|---|"]
-    for name, row in out["cpu_ms_per_step"].items():
-        stages = sorted({k.rsplit("_", 2)[0] for k in row if k.endswith("_cpu_ms") and k != "process_cpu_ms"})
-        spans = ", ".join(f"{s} {row[f'{s}_cpu_ms']} / {row[f'{s}_wall_ms']} (x{row[f'{s}_per_step']})"
-                          for s in stages)
-        lines.append(f"| {name} | {row.get('process_cpu_ms', '-')} | {spans or '-'} |")
+             budget_md(out["cpu_ms_per_step"])]
     for group, rows in out.get("stage_ms_p50", {}).items():
         lines.append(f"{group} stages, median ms: " + ", ".join(f"{k} {v}" for k, v in rows.items()))
     if out["errors"]:

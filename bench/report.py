@@ -14,16 +14,12 @@ latency comes from a passive bus subscriber (:mod:`bench.report_probe`); traject
 simulator's ``GET /episodes/{id}/trajectory``.
 
 Sizes. ``--quick`` (CI): two rows, two episodes each, step limit 60, 160x120 camera (~1.5 min here).
-The default: 15 episodes per row at 240x180 with 2 workers, all 11 rows (10 configurations), with a
-27-minute budget after which no new episode starts (episodes go episode-major, so every row keeps about
-the same count; the report says how many were left, and the same ``--out`` resumes them). The issue
-suggests 50 episodes a split in under 30 minutes; measured on this 2-core machine (shared, load 6-9) the
-loop runs at ~2.5 steps/s at 640x480 with one robot, ~7 steps/s at 320x240 and ~12 steps/s at 240x180
-with two robots (the simulator's ray casting is the serial bottleneck: ~250, ~75 and ~20 ms a frame), and
-an episode takes ~130-250 steps (the whole default set: 131 on average), so 27 minutes hold ~19,000
-steps at the slow rate, ~150 episodes in all (15 a row), not 500; a run at 6 a row took 7.5 minutes at
-~18-22 steps/s.
-``--n 50 --budget-min 0`` runs the suggested size where there is the time or the cores.
+The default: 50 episodes per row at 320x240 with 3 workers, all 11 rows (10 configurations, 500 episodes),
+with a 60-minute budget after which no new episode starts (episodes go episode-major, so every row keeps
+about the same count; the report says how many were left, and the same ``--out`` resumes them). The
+closed loop's speed on this 2-core machine is measured by ``contextnav bench loop`` (docs/performance.md);
+the README gives the duration of a default run.
+``--budget-min 0`` runs every episode however long it takes.
 """
 
 from __future__ import annotations
@@ -384,6 +380,7 @@ def perception_info(url: str) -> dict[str, Any]:
 
 def run_all(args: argparse.Namespace) -> int:
     from bench.closed_loop import Endpoints, RunError
+    from bench.loop import SERVICES, budget_table, read_budgets
     from bench.report_probe import LoopProbe
     from bench.report_write import write_report
     from stack.errors import CliError
@@ -413,8 +410,11 @@ def run_all(args: argparse.Namespace) -> int:
         probe = LoopProbe(launcher.stack.zenoh_endpoint)
         t_run = time.monotonic()
         budget_s = plan.budget_min * 60.0 if plan.budget_min else None
+        svc_urls = {n: u for n, u in urls.items() if n in SERVICES}
+        before = read_budgets(svc_urls)
         state = run_jobs(plan, ep, ids, results, say, args.step_budget, probe, budget_s)
         run_wall_s = time.monotonic() - t_run
+        meta["budget"] = budget_table(before, read_budgets(svc_urls), state.steps)
         steps = probe.snapshot()
         meta["load_avg_end"] = machine_info()["load_avg_1_5_15"]
     except RunError as exc:

@@ -69,8 +69,8 @@ class Size:
 SIZES: dict[str, Size] = {
     # CI: two rows, two very short episodes each, a small camera.
     "quick": Size("quick", n=2, width_px=160, height_px=120, workers=2, rows=("coin-seen", "vlfm"), max_steps=60),
-    # The default report; see bench/report.py for how this size was measured to fit 30 minutes here.
-    "default": Size("default", n=15, width_px=240, height_px=180, workers=2, budget_min=27.0),
+    # The default report: 50 episodes a row at 320x240; see bench/report.py for its measured duration.
+    "default": Size("default", n=50, width_px=320, height_px=240, workers=3, budget_min=60.0),
 }
 
 

@@ -196,6 +196,16 @@ def write_report(plan: Any, ids: dict[str, list[str]], results: Path, steps: dic
     return report
 
 
+def budget_md(budget: dict[str, dict[str, float]]) -> str:
+    """The per-service table of :func:`bench.loop.budget_table` figures, as Markdown."""
+    rows = []
+    for name, row in budget.items():
+        stages = sorted({k[:-len("_cpu_ms")] for k in row if k.endswith("_cpu_ms") and k != "process_cpu_ms"})
+        spans = ", ".join(f"{s} {row[f'{s}_cpu_ms']} / {row[f'{s}_wall_ms']} (x{row[f'{s}_per_step']})" for s in stages)
+        rows.append([name, row.get("process_cpu_ms", "-"), spans or "-"])
+    return _md_table(["service", "process CPU ms/step", "step spans: CPU / wall ms (spans per step)"], rows)
+
+
 def main_table(report: dict[str, Any]) -> str:
     """The report's main table (Markdown): every row, SR/SPL, outcomes and steps/s."""
     hdr = ["row", "split", "rule", "episodes", "SR", "SPL", "success", "distractor", "off-target", "time-out",
@@ -285,7 +295,16 @@ def markdown(report: dict[str, Any]) -> str:
               (f"- per robot: {th['per_robot_steps_per_s']} steps/s ({th['s_per_step_per_robot']} s/step) over "
               f"{th['episodes']} episodes, {th['steps']} steps"),
               (f"- all {th['workers']} robots together: {th['aggregate_steps_per_s']} steps/s (steps run by this "
-              f"invocation over its episode wall time)"), "",
+              f"invocation over its episode wall time)"), ""]
+    budget = report.get("meta", {}).get("budget") or {}
+    if budget:
+        lines += ["### Per-step budget of each service", "",
+                  ("CPU milliseconds per step of the whole run: the whole process (`process_cpu_seconds_total`, "
+                   "every thread) and the step spans the service measures itself "
+                   "(`cnav_step_cpu_seconds_total` / `cnav_step_wall_seconds_total`, span CPU / wall ms, spans per "
+                   "step); `services/common/budget.py`."), "",
+                  budget_md(budget), ""]
+    lines += [
               "## Trajectories", "",
               ("Top-down plans from the simulator (target outlined green, same-category distractors red, context "
               "objects blue, start = orange disc with heading, narrator viewpoint = magenta cross, walked path = "

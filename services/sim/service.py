@@ -284,6 +284,7 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
         state.details["episodes"] = lambda: str(len(sim.episodes))
         state.details["frames_sent"] = lambda: str(svc.frames_sent)
         state.details["actions_applied"] = lambda: str(sim.applied)
+        state.details["renderer"] = lambda: sim.renderer_in_use
         state.details["actions_dropped"] = lambda: ",".join(f"{k}={v}" for k, v in sorted(sim.dropped.items())) or "0"
         if store is not None:
             state.details["episode_store"] = lambda: (f"{store.dir}: {len(store.sets)} sets"

@@ -133,6 +133,11 @@ class Simulator:
         self._renderers: OrderedDict[int, tuple[Scene, Renderer]] = OrderedDict()
         self._cache_scenes = cache_scenes
 
+    @property
+    def renderer_in_use(self) -> str:
+        """``raster`` or ``raycast`` as the newest scene's renderer chose (``none`` before any episode)."""
+        return next(reversed(self._renderers.values()))[1].backend if self._renderers else "none"
+
     def _scene(self, seed: int) -> tuple[Scene, Renderer]:
         if seed in self._renderers:
             self._renderers.move_to_end(seed)
