@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 REPEAT ?= 3
 
-.PHONY: install run test test-repeat clean llm-server
+.PHONY: install run test test-repeat test-compose clean llm-server
 
 install: $(STAMP)
 
@@ -41,6 +41,12 @@ test-repeat: install llm-server
 	  echo "== test-repeat: pass $$i of $(REPEAT)"; \
 	  $(PY) -m pytest -q tests/contract tests/e2e $(PYTEST_ARGS) || { echo "== test-repeat: pass $$i failed"; exit 1; }; \
 	done; echo "== test-repeat: $(REPEAT) passes green in $$(( $$(date +%s) - t0 )) s"
+
+# The container stack end to end (minutes; not part of `make test`): a Docker engine (started here and
+# stopped again when none runs; Debian's docker.io installed when missing), the image built offline
+# (deploy/build-offline.sh, cached in .cache/offline), then tests/e2e/test_compose.py. See deploy/test-compose.sh.
+test-compose: install
+	deploy/test-compose.sh
 
 # llama-cpp-python (OpenAI-compatible server) + the SmolLM2-135M GGUF for the goal parser's llm-backend
 # end-to-end test. The source build takes ~10 min on 2 cores; the import check makes it a no-op once

@@ -57,9 +57,9 @@ else
       apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mmdebstrap >/dev/null
     }
     say "mmdebstrap $SUITE with: $BASE_PACKAGES"
-    rm -f "$CACHE"/base-"$SUITE"-*.tar
+    rm -rf "$CACHE"/base-"$SUITE"-*.tar "$CACHE"/base-"$SUITE"-*.tar.part
     # Documentation, man pages and translations left out (copyright files kept).
-    mmdebstrap --quiet --variant=minbase --include="${BASE_PACKAGES// /,}" \
+    mmdebstrap --quiet --format=tar --variant=minbase --include="${BASE_PACKAGES// /,}" \
       --dpkgopt='path-exclude=/usr/share/doc/*' --dpkgopt='path-include=/usr/share/doc/*/copyright' \
       --dpkgopt='path-exclude=/usr/share/man/*' --dpkgopt='path-exclude=/usr/share/locale/*' \
       "$SUITE" "$tar.part"

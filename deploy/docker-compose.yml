@@ -1,7 +1,10 @@
 # Context-Nav as containers: a Zenoh router and the five services from one image.
 #   docker compose -f deploy/docker-compose.yml up --build
-# HTTP ports are published on 127.0.0.1 only; the planner (8000) is the public face.
+# HTTP ports are published on 127.0.0.1 only; the planner (8000) is the public face. The host side of each
+# port can be moved with CNAV_<SERVICE>_HOST_PORT (e.g. CNAV_PLANNER_HOST_PORT=18000) when it is taken.
 # Perception reserves one NVIDIA GPU and reads model weights from ./weights (see README).
+# A host without a GPU (or without a registry: deploy/build-offline.sh builds the image) adds the CPU file:
+#   docker compose -f deploy/docker-compose.yml -f deploy/docker-compose.cpu.yml up -d
 # The optional `llm` profile adds an OpenAI-compatible model server for the LLM parser and the VLM:
 #   docker compose -f deploy/docker-compose.yml --profile llm up
 name: contextnav
@@ -37,7 +40,7 @@ services:
     volumes:
       - ./zenoh-router.json5:/etc/contextnav/zenoh-router.json5:ro
     ports:
-      - "127.0.0.1:7447:7447"
+      - "127.0.0.1:${CNAV_ROUTER_HOST_PORT:-7447}:7447"
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2)"]
@@ -49,8 +52,12 @@ services:
     environment:
       CNAV_SIM_HTTP_HOST: 0.0.0.0
       CNAV_SIM_HTTP_PORT: "8001"
+      # Episode sets added with POST /episodes/generate are stored here and reloaded after a restart.
+      CNAV_SIM_EPISODES_DIR: /var/lib/contextnav/episodes
+    volumes:
+      - sim-episodes:/var/lib/contextnav/episodes
     ports:
-      - "127.0.0.1:8001:8001"
+      - "127.0.0.1:${CNAV_SIM_HOST_PORT:-8001}:8001"
     healthcheck:
       <<: *health
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8001/health"]
@@ -66,7 +73,7 @@ services:
       CNAV_LLM_PARSER_LLM_URL: http://llm:8010/v1
       CNAV_LLM_PARSER_LLM_MODEL: contextnav-llm
     ports:
-      - "127.0.0.1:8002:8002"
+      - "127.0.0.1:${CNAV_LLM_PARSER_HOST_PORT:-8002}:8002"
     healthcheck:
       <<: *health
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8002/health"]
@@ -91,7 +98,7 @@ services:
       - ./weights:/weights:ro
       - hf-cache:/home/cnav/.cache/huggingface
     ports:
-      - "127.0.0.1:8003:8003"
+      - "127.0.0.1:${CNAV_PERCEPTION_HOST_PORT:-8003}:8003"
     healthcheck:
       <<: *health
       start_period: 120s
@@ -111,7 +118,7 @@ services:
       CNAV_MAPPING_HTTP_HOST: 0.0.0.0
       CNAV_MAPPING_HTTP_PORT: "8004"
     ports:
-      - "127.0.0.1:8004:8004"
+      - "127.0.0.1:${CNAV_MAPPING_HOST_PORT:-8004}:8004"
     healthcheck:
       <<: *health
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8004/health"]
@@ -124,7 +131,7 @@ services:
       CNAV_PLANNER_HTTP_PORT: "8000"
       CNAV_LLM_PARSER_URL: http://llm_parser:8002
     ports:
-      - "127.0.0.1:8000:8000"
+      - "127.0.0.1:${CNAV_PLANNER_HOST_PORT:-8000}:8000"
     healthcheck:
       <<: *health
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8000/health"]
@@ -161,3 +168,4 @@ services:
 
 volumes:
   hf-cache: {}
+  sim-episodes: {}

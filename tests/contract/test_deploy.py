@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import re
 import subprocess
 from pathlib import Path
@@ -122,11 +123,100 @@ def test_perception_reserves_a_gpu(resolved):
     assert any("gpu" in d.get("capabilities", []) for d in devices)
 
 
+def _dockerfile_args(text: str) -> dict[str, str]:
+    """ARG defaults of the Dockerfile (quotes stripped; an ARG without default maps to "")."""
+    out = {}
+    for name, default in re.findall(r"^ARG\s+(\w+)(?:=(.*))?$", text, flags=re.MULTILINE):
+        out[name] = (default or "").strip().strip('"')
+    return out
+
+
+def _copy_sources(text: str) -> list[str]:
+    """Build-context sources of every COPY (not COPY --from), ARG defaults substituted."""
+    args = _dockerfile_args(text)
+    out = []
+    for line in re.findall(r"^COPY\s+(.+)$", text, flags=re.MULTILINE):
+        parts = line.split()
+        if any(p.startswith("--from=") for p in parts):
+            continue
+        for src in [p for p in parts if not p.startswith("--")][:-1]:
+            out.append(re.sub(r"\$\{(\w+)\}", lambda m: args[m.group(1)], src))
+    return out
+
+
 def test_dockerfile_copies_what_exists_and_pins_torch():
     text = (DEPLOY / "Dockerfile").read_text()
     assert "torch==2.13.0" in text and "torchvision" not in text
-    for src in re.findall(r"^COPY\s+(\S+)", text, flags=re.M):
+    sources = _copy_sources(text)
+    assert {"services", "contextnav", "bench", "pyproject.toml"} <= set(sources)
+    for src in sources:
         assert (ROOT / src).exists(), f"Dockerfile copies missing {src}"
+
+
+def test_dockerfile_builds_offline_from_build_arguments():
+    """The base image, the apt step and the package source are build arguments, and the offline script's
+    Debian base carries every library the online image would get from apt."""
+    text = (DEPLOY / "Dockerfile").read_text()
+    args = _dockerfile_args(text)
+    assert args["BASE_IMAGE"] == "python:3.11-slim"
+    assert re.search(r"^FROM \$\{BASE_IMAGE\}", text, flags=re.MULTILINE)
+    assert {"APT_PACKAGES", "WHEELHOUSE", "PIP_ARGS", "EXTRAS"} <= set(args)
+    script = (DEPLOY / "build-offline.sh").read_text()
+    base = re.search(r'^BASE_PACKAGES="([^"]+)"', script, flags=re.MULTILINE | re.DOTALL)
+    assert base, "build-offline.sh has no BASE_PACKAGES list"
+    base_pkgs = set(base.group(1).replace("\\\n", " ").split())
+    missing = set(args["APT_PACKAGES"].split()) - base_pkgs
+    assert not missing, f"the offline base lacks what the Dockerfile installs with apt: {sorted(missing)}"
+    assert {"python3.11", "python3.11-venv"} <= base_pkgs
+    for flag in ("--network none", "BASE_IMAGE=", "APT_PACKAGES=", "WHEELHOUSE=", "--no-index"):
+        assert flag in script, f"build-offline.sh does not pass {flag}"
+
+
+def test_dockerignore_keeps_what_the_dockerfile_copies():
+    lines = [ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines()
+             if ln.strip() and not ln.startswith("#")]
+    assert lines[0] == "*", ".dockerignore should start from nothing (the venv and .git stay out)"
+    kept = {ln[1:] for ln in lines if ln.startswith("!")}
+    for src in _copy_sources((DEPLOY / "Dockerfile").read_text()):
+        assert src in kept, f"the build context leaves out {src}, which the Dockerfile copies"
+    assert ".cache/offline/wheelhouse" in kept
+
+
+@pytest.fixture(scope="module")
+def resolved_cpu() -> dict:
+    r = subprocess.run([str(_compose_binary()), "-f", str(COMPOSE_FILE), "-f", str(DEPLOY / "docker-compose.cpu.yml"),
+                        "config", "--format", "json"], check=False, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_cpu_override_runs_perception_without_gpu_or_weights(resolved_cpu):
+    perception = resolved_cpu["services"]["perception"]
+    assert perception["environment"]["CNAV_PERCEPTION_BACKEND"] == "sim"
+    assert perception["environment"]["CNAV_PERCEPTION_DEVICE"] == "cpu"
+    assert not perception.get("deploy"), "the CPU override still reserves a device"
+    assert not perception.get("volumes"), "the CPU override still mounts ./weights"
+    unknown = set(perception["environment"]) - _allowed_env("perception")
+    assert not unknown, sorted(unknown)
+
+
+def test_sim_episode_sets_live_on_a_named_volume(resolved):
+    sim = resolved["services"]["sim"]
+    where = sim["environment"]["CNAV_SIM_EPISODES_DIR"]
+    mounts = [v for v in sim.get("volumes", []) if v.get("target") == where]
+    assert mounts and mounts[0]["type"] == "volume" and mounts[0]["source"] in resolved["volumes"]
+
+
+def test_host_ports_can_be_moved_and_stay_on_loopback():
+    env = {"CNAV_PLANNER_HOST_PORT": "18000", "CNAV_ROUTER_HOST_PORT": "17447", "PATH": os.environ.get("PATH", "")}
+    r = subprocess.run([str(_compose_binary()), "-f", str(COMPOSE_FILE), "config", "--format", "json"],
+                       check=False, capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 0, r.stderr
+    services = json.loads(r.stdout)["services"]
+    planner = services["planner"]["ports"][0]
+    router = services["router"]["ports"][0]
+    assert (planner["published"], planner["target"], planner["host_ip"]) == ("18000", 8000, "127.0.0.1")
+    assert (router["published"], router["target"], router["host_ip"]) == ("17447", 7447, "127.0.0.1")
 
 
 def test_router_config_loads_in_zenoh():

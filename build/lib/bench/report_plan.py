@@ -1,0 +1,118 @@
+"""What ``contextnav bench all`` runs: the report's rows, run sizes, and the episode sets behind them.
+
+A *row* is one line of a report table: a split under its success rules, a planner mode and a set of
+ablations. Rows with the same (split, mode, ablations) share one configuration and are run once (the full
+Context-Nav row on ``coin-seen`` is both the first split row and the last ablation row).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Row:
+    key: str                      # what ``--rows`` names
+    label: str                    # what the report prints
+    group: str                    # "splits" or "ablations"
+    split: str                    # the split label the simulator serves (and results carry)
+    base_split: str               # the generator's split
+    mode: str = "contextnav"
+    ablations: tuple[str, ...] = ()
+    success_radius_m: float | None = None   # None: the split's own rule
+    max_steps: int | None = None
+
+    @property
+    def config(self) -> tuple[str, str, tuple[str, ...]]:
+        return (self.split, self.mode, self.ablations)
+
+
+# The paper's tables: benchmark splits (Table 1 and the supplement's stricter InstanceNav table), then
+# the component ablations (Table 3) and the VLFM baseline, all with the `sim` perception backend.
+ROWS: tuple[Row, ...] = (
+    Row("coin-seen", "CoIN seen", "splits", "coin-seen", "coin-seen"),
+    Row("coin-seen-synonyms", "CoIN seen synonyms", "splits", "coin-seen-synonyms",
+        "coin-seen-synonyms"),
+    Row("coin-unseen", "CoIN unseen", "splits", "coin-unseen", "coin-unseen"),
+    Row("instancenav", "InstanceNav", "splits", "instancenav", "instancenav"),
+    Row("instancenav-strict", "InstanceNav strict", "splits", "instancenav-strict", "instancenav",
+        success_radius_m=0.25, max_steps=500),
+    Row("nearest-frontier", "nearest frontier instead of value map", "ablations", "coin-seen", "coin-seen",
+        ablations=("nearest-frontier",)),
+    Row("no-category", "no category verification", "ablations", "coin-seen", "coin-seen",
+        ablations=("no-category",)),
+    Row("no-intrinsic", "no attribute (intrinsic) verification", "ablations", "coin-seen", "coin-seen",
+        ablations=("no-intrinsic",)),
+    Row("no-extrinsic", "no context (extrinsic) verification", "ablations", "coin-seen", "coin-seen",
+        ablations=("no-extrinsic",)),
+    Row("full", "full Context-Nav", "ablations", "coin-seen", "coin-seen"),
+    Row("vlfm", "VLFM baseline (category value map, first detection)", "ablations", "coin-seen", "coin-seen",
+        mode="vlfm"),
+)
+ROW_KEYS = tuple(r.key for r in ROWS)
+
+
+@dataclass(frozen=True)
+class Size:
+    """A run size: episodes per split, camera resolution, and (quick only) a shorter step limit."""
+
+    name: str
+    n: int
+    width_px: int
+    height_px: int
+    workers: int
+    rows: tuple[str, ...] = ROW_KEYS
+    max_steps: int | None = None       # caps every split's step limit (CI only; the report says so)
+    budget_min: float | None = None    # no new episode starts after this many minutes of running
+
+
+SIZES: dict[str, Size] = {
+    # CI: two rows, two very short episodes each, a small camera.
+    "quick": Size("quick", n=2, width_px=160, height_px=120, workers=2, rows=("coin-seen", "vlfm"), max_steps=60),
+    # The default report; see bench/report.py for how this size was measured to fit 30 minutes here.
+    "default": Size("default", n=15, width_px=240, height_px=180, workers=2, budget_min=27.0),
+}
+
+
+def select_rows(keys: list[str] | tuple[str, ...]) -> list[Row]:
+    """Rows by key, in catalogue order; ValueError naming an unknown key."""
+    bad = [k for k in keys if k not in ROW_KEYS]
+    if bad:
+        raise ValueError(f"unknown row {bad[0]!r}; known: {', '.join(ROW_KEYS)}")
+    return [r for r in ROWS if r.key in set(keys)]
+
+
+def configs_of(rows: list[Row]) -> list[Row]:
+    """One row per distinct configuration (the first row naming it), in order."""
+    seen: dict[tuple, Row] = {}
+    for r in rows:
+        seen.setdefault(r.config, r)
+    return list(seen.values())
+
+
+def capped(rows: list[Row], cap_steps: int | None) -> list[Row]:
+    """Rows with every step limit capped at ``cap_steps`` (CI runs): the split label says so
+    (``coin-seen-max60``), so capped results never mix with full-length ones in a results file."""
+    if cap_steps is None:
+        return list(rows)
+    from dataclasses import replace
+
+    from services.sim.episodes import SPLITS
+
+    out = []
+    for r in rows:
+        limit = min(r.max_steps or SPLITS[r.base_split].max_steps, cap_steps)
+        out.append(replace(r, split=f"{r.split}-max{limit}", max_steps=limit))
+    return out
+
+
+def generate_request(row: Row, n: int, seed: int) -> dict:
+    """The simulator's ``POST /episodes/generate`` body for a row's split."""
+    body: dict = {"split": row.base_split, "n": n, "seed": seed}
+    if row.split != row.base_split:
+        body["name"] = row.split
+    if row.success_radius_m is not None:
+        body["success_radius_m"] = row.success_radius_m
+    if row.max_steps is not None:
+        body["max_steps"] = row.max_steps
+    return body

@@ -1,0 +1,126 @@
+"""``contextnav bench sim``: rendered frames per second and episode generation time.
+
+Frames: one generated scene, a scripted walk (forward/turn actions with collision) rendered at the given
+resolution, RGB + depth + instance ids per frame (the work the service does per step, minus the bus),
+with the renderer ``--renderer`` (or ``CNAV_SIM_RENDERER``) picks. Episode generation: ``--episodes``
+coin-seen episodes from fresh seeds (building, furnishing, geodesics, captions; no rendering), seconds
+per episode. ``--compare`` instead renders the same walk with every renderer option, each in its own
+process, and prints one table (:mod:`bench.sim_compare`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from services.sim.render import Renderer
+    from services.sim.scene import Scene
+
+_PLAN = ["forward", "forward", "turn_left", "forward", "forward", "forward", "turn_right", "forward"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="simulator: frames per second and episode generation time")
+    p.add_argument("--frames", type=int, default=200, help="frames to render")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--episodes", type=int, default=20, help="episodes to generate")
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--threads", type=int, default=0, help="ray-casting set-up threads (0 = all cores)")
+    p.add_argument("--renderer", choices=["auto", "raster", "raycast"], default=None,
+                   help="renderer backend (default: CNAV_SIM_RENDERER, else auto)")
+    p.add_argument("--compare", action="store_true",
+                   help="render the walk with every renderer option, one process each, and print a table")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+@dataclass
+class Walk:
+    """Per-frame wall and CPU seconds of a scripted walk, and the instance-id images of every
+    ``sample_every``-th frame (to compare renderers on the same poses)."""
+
+    wall_s: list[float] = field(default_factory=list)
+    cpu_s: list[float] = field(default_factory=list)
+    samples: list[np.ndarray] = field(default_factory=list)
+    depth_samples: list[np.ndarray] = field(default_factory=list)
+
+
+def walk(scene: Scene, renderer: Renderer, frames: int, sample_every: int = 0) -> Walk:
+    """Render ``frames`` frames along a fixed forward/turn walk from the middle of the navigable grid
+    (turning away on collision); the poses depend on the scene only, not on the renderer."""
+    from services.sim.motion import AgentPose, step
+
+    ii, jj = scene.navigable.nonzero()
+    x, y = scene.grid.to_world(ii[len(ii) // 2], jj[len(jj) // 2])
+    pose = AgentPose(float(x), float(y), 0.0)
+    out = Walk()
+    for k in range(frames):
+        t, c = time.perf_counter(), time.process_time()
+        f = renderer.render(pose.x_m, pose.y_m, pose.yaw_rad)
+        out.wall_s.append(time.perf_counter() - t)
+        out.cpu_s.append(time.process_time() - c)
+        if sample_every and k % sample_every == 0:
+            out.samples.append(f.instance_ids)
+            out.depth_samples.append(f.depth_m)
+        res = step(pose, _PLAN[k % len(_PLAN)], scene.is_navigable)
+        pose = res.pose if not res.collided else step(res.pose, "turn_left", scene.is_navigable).pose
+    return out
+
+
+def check_size(args: argparse.Namespace) -> None:
+    from contextnav.errors import CliError
+
+    if args.frames < 1 or args.episodes < 1:
+        raise CliError("--frames and --episodes must be >= 1")
+    if not (16 <= args.width <= 4096 and 16 <= args.height <= 4096):
+        raise CliError("--width/--height must be within 16..4096")
+
+
+def run(args: argparse.Namespace) -> int:
+    check_size(args)
+    if args.compare:
+        from bench.sim_compare import compare
+
+        return compare(args)
+    from bench.stats import summarize, table
+    from services.sim.episodes import generate
+    from services.sim.render import CameraSpec, Renderer
+    from services.sim.scene import build_scene
+
+    scene = build_scene(args.seed)
+    t0 = time.perf_counter()
+    renderer = Renderer(scene.mesh, CameraSpec(width_px=args.width, height_px=args.height), threads=args.threads,
+                        backend=args.renderer)
+    build_s = time.perf_counter() - t0
+    w = walk(scene, renderer, args.frames)
+    fr = summarize([t * 1000 for t in w.wall_s])
+    t = time.perf_counter()
+    es = generate("coin-seen", args.episodes, seed=10_000 + args.seed)
+    gen_s = time.perf_counter() - t
+    out = {"frames_per_s": round(args.frames / sum(w.wall_s), 2), "frame_ms_median": round(fr["median"], 2),
+           "frame_ms_p95": round(fr["p95"], 2),
+           # CPU seconds of this process per frame (all threads): what the frame costs on an idle machine
+           # with as many cores as the renderer uses; wall-clock figures above include other load.
+           "frame_cpu_ms_median": round(summarize([c * 1000 for c in w.cpu_s])["median"], 2),
+           "renderer": renderer.backend, "renderer_description": renderer.description,
+           "load_avg_1m": round(os.getloadavg()[0], 2), "width": args.width, "height": args.height,
+           "triangles": len(scene.mesh.triangles), "scene_build_s": round(build_s, 3),
+           "episode_gen_s": round(gen_s / len(es.episodes), 4), "episodes": len(es.episodes),
+           "episodes_total_s": round(gen_s, 3)}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(table(["measure", "median", "p95", "n"],
+                    [["frame render, ms", fr["median"], fr["p95"], fr["n"]]]))
+        print(f"frames/s {out['frames_per_s']} at {args.width}x{args.height} ({out['triangles']} triangles), "
+              f"renderer {renderer.backend}: {renderer.description}")
+        print(f"episode generation {out['episode_gen_s']} s/episode ({len(es.episodes)} in {gen_s:.2f} s)")
+    return 0

@@ -1,0 +1,115 @@
+"""``contextnav run``: N simulator episodes through the whole stack, lock-step over Zenoh, scored.
+
+    contextnav run --split coin-seen --n 50 --seed 0 [--ablation nearest-frontier ...]
+                   [--mode contextnav|vlfm] --out results.jsonl [--json]
+
+Starts the stack (router + five services, ``contextnav up`` style) unless one is already running from
+``--run-dir`` or answering on the default ports, appends one line per finished episode to ``--out``
+(flushed and fsynced; an interrupted run resumes), and prints SR, SPL, outcome counts and steps/s. A stack
+started here is supervised: a crashed service is restarted, and an episode whose planner or simulator
+died is run again once it is back, so each finished episode is written exactly once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run simulator episodes through the whole stack and score them")
+    p.add_argument("--split", required=True, help="episode split (coin-seen, coin-seen-synonyms, coin-unseen, "
+                                                  "instancenav)")
+    p.add_argument("--n", type=int, required=True, help="number of episodes")
+    p.add_argument("--seed", type=int, default=0, help="episode-set seed")
+    p.add_argument("--mode", choices=("contextnav", "vlfm"), default="contextnav")
+    p.add_argument("--ablation", action="append", default=[], metavar="NAME",
+                   help="nearest-frontier, no-category, no-intrinsic, no-extrinsic, no-override "
+                        "(repeat or comma-separate)")
+    p.add_argument("--out", required=True, help="results file (JSON lines, appended)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--episodes", nargs="+", default=None, metavar="ID", help="run only these episode ids")
+    p.add_argument("--robot", default="auto", help="robot namespace (default: one per configuration, so that "
+                                                    "modes can follow each other on one stack)")
+    p.add_argument("--run-dir", default="run", help="where a stack started here keeps logs (default ./run)")
+    p.add_argument("--port-offset", type=int, default=0, help="add this to every default port")
+    p.add_argument("--keep-up", action="store_true", help="leave a stack started here running")
+    p.add_argument("--step-budget", type=float, default=2.0, help="wall seconds allowed per step before an "
+                                                                  "episode is given up")
+    p.set_defaults(func=run)
+
+
+def _healthy(url: str) -> bool:
+    import httpx
+
+    try:
+        return httpx.get(f"{url}/health", timeout=2.0).status_code == 200
+    except httpx.HTTPError:
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    import os
+    from pathlib import Path
+
+    from bench.closed_loop import ABLATIONS, Endpoints, RunError
+    from bench.closed_loop import run as run_loop
+    from contextnav.cli import CliError
+    from contextnav.launcher import Launcher, LaunchError, Stack, _alive, stack_ports
+    from services.common.settings import LOOPBACK
+
+    ablations = sorted({a.strip() for item in args.ablation for a in item.split(",") if a.strip()})
+    bad = [a for a in ablations if a not in ABLATIONS]
+    if bad:
+        raise CliError(f"unknown ablation {bad[0]!r}; known: {', '.join(ABLATIONS)}")
+    if args.n < 1:
+        raise CliError("--n must be >= 1")
+    say = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
+    zport, ports = stack_ports(args.port_offset)
+    launcher = None
+    stack = Stack.load(args.run_dir)
+    if stack is not None and all(_alive(p.pid) for p in stack.procs):
+        urls = stack.urls()
+        ep = Endpoints(urls["sim"], urls["planner"], stack.zenoh_endpoint, os.environ.get("CNAV_API_TOKEN"))
+    elif _healthy(f"http://{LOOPBACK}:{ports['planner']}") and _healthy(f"http://{LOOPBACK}:{ports['sim']}"):
+        ep = Endpoints(f"http://{LOOPBACK}:{ports['sim']}", f"http://{LOOPBACK}:{ports['planner']}",
+                       f"tcp/{LOOPBACK}:{zport}", os.environ.get("CNAV_API_TOKEN"))
+    else:
+        env = {"CNAV_SIM_SPLIT": args.split, "CNAV_SIM_N": str(args.n), "CNAV_SIM_SEED": str(args.seed),
+               "CNAV_SIM_RELIABLE_FRAMES": "true", "CNAV_PLANNER_VIEWER": "false"}
+        try:
+            launcher = Launcher(args.run_dir, zport, ports, extra_env=env)
+            say(f"starting the stack (logs in {launcher.run_dir}/logs)")
+            launcher.up(progress=not args.json)
+            # Crashed services are restarted while the episodes run (bounded, with back-off); the runner
+            # re-runs an episode whose planner or simulator died (docs/reliability.md).
+            launcher.supervise(say=say)
+        except LaunchError as exc:
+            raise CliError(str(exc)) from None
+        urls = launcher.stack.urls()
+        ep = Endpoints(urls["sim"], urls["planner"], launcher.stack.zenoh_endpoint, os.environ.get("CNAV_API_TOKEN"))
+    try:
+        summary = run_loop(args.split, args.n, args.seed, args.mode, ablations, Path(args.out), ep,
+                           robot=args.robot, log=say, step_budget_s=args.step_budget,
+                           only=args.episodes)
+    except RunError as exc:
+        raise CliError(str(exc)) from None
+    finally:
+        if launcher is not None and not args.keep_up:
+            launcher.down()
+    if args.json:
+        print(json.dumps(summary))
+        return 0 if not summary["errors"] else 1
+    from bench.stats import table
+
+    oc = summary["outcomes"]
+    print(f"\n{summary['config']}: {summary['episodes']} episodes (perception backend: see the perception "
+          f"service's settings; the default is 'sim')")
+    print(table(["SR", "SPL", "success", "distractor", "off-target", "time-out", "steps/s"],
+                [[summary["sr"], summary["spl"], oc.get("success", 0), oc.get("distractor", 0),
+                  oc.get("off-target", 0), oc.get("time-out", 0), summary["steps_per_s"]]]))
+    if summary["errors"]:
+        print(f"{len(summary['errors'])} episode(s) failed to run: {summary['errors'][0]}")
+        return 1
+    return 0

@@ -1,0 +1,170 @@
+"""``contextnav sim ...``: episode sets of the embedded simulator.
+
+* ``sim episodes --split SPLIT --n N --seed S --out FILE.json.gz``: generate a seeded episode set.
+* ``sim stats FILE [--json]``: episodes, categories, min distractors, unique captions, mean caption words,
+  relations per episode.
+* ``sim render --episodes FILE --index I --out PNG [--trajectory FILE.json]``: top-down plan of an episode.
+* ``sim view --episodes FILE --index I --out PNG``: the agent's first RGB / depth / instance frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from contextnav.errors import CliError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="embedded simulator: generate, inspect and draw episode sets")
+    ssub = p.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
+
+    e = ssub.add_parser("episodes", help="generate a seeded episode set")
+    e.add_argument("--split", required=True, help="coin-seen, coin-seen-synonyms, coin-unseen or instancenav")
+    e.add_argument("--n", type=int, required=True, help="number of episodes (>= 0)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--per-scene", type=int, default=2, help="episodes per generated building")
+    e.add_argument("--out", required=True, help="output file (.json.gz)")
+    e.set_defaults(func=cmd_episodes)
+
+    s = ssub.add_parser("stats", help="summary figures of an episode file")
+    s.add_argument("file")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_stats)
+
+    r = ssub.add_parser("render", help="draw an episode's top-down plan (PNG)")
+    r.add_argument("--episodes", required=True)
+    r.add_argument("--index", type=int, default=0)
+    r.add_argument("--out", required=True)
+    r.add_argument("--trajectory", default=None, help="JSON list of [x, y] points (metres) to draw")
+    r.add_argument("--px-per-m", type=float, default=60.0)
+    r.set_defaults(func=cmd_render)
+
+    v = ssub.add_parser("view", help="render the agent's start view (RGB | depth | instances) as PNG")
+    v.add_argument("--episodes", required=True)
+    v.add_argument("--index", type=int, default=0)
+    v.add_argument("--out", required=True)
+    v.set_defaults(func=cmd_view)
+
+
+def _load(path: str):
+    from services.sim.episodes import EpisodeFileError
+    from services.sim.formats import load
+
+    try:
+        return load(path)
+    except EpisodeFileError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _episode(path: str, index: int):
+    es = _load(path)
+    if not 0 <= index < len(es.episodes):
+        raise CliError(f"--index {index} is outside 0..{len(es.episodes) - 1}")
+    ep = es.episodes[index]
+    if ep.scene_seed is None:
+        raise CliError(f"episode {ep.episode_id} is on Habitat scene {ep.scene_id}; only generated scenes can be drawn")
+    return ep
+
+
+def cmd_episodes(args: argparse.Namespace) -> int:
+    from services.sim.episodes import SPLITS, EpisodeFileError, generate, save
+
+    if args.split not in SPLITS:
+        raise CliError(f"unknown split {args.split!r}; choose one of {', '.join(SPLITS)}")
+    if args.n < 0:
+        raise CliError(f"--n must be >= 0, got {args.n}")
+    if args.per_scene < 1:
+        raise CliError("--per-scene must be >= 1")
+    out = Path(args.out)
+    if not out.parent.exists():
+        raise CliError(f"--out: directory {out.parent} does not exist")
+    try:
+        es = generate(args.split, args.n, args.seed, per_scene=args.per_scene)
+        save(es, out)
+    except (ValueError, EpisodeFileError, OSError) as exc:
+        raise CliError(str(exc)) from None
+    print(f"wrote {len(es.episodes)} {args.split} episodes to {out}")
+    return 0
+
+
+def stats_of(es) -> dict[str, float | int]:
+    """The figures ``sim stats`` prints."""
+    eps = es.episodes
+    n = len(eps)
+    words = [len(e.instruction.split()) for e in eps]
+    return {
+        "episodes": n,
+        "categories": len({e.target_category for e in eps}),
+        "min_distractors": min((len(e.distractor_ids) for e in eps), default=0),
+        "unique_captions": len({e.instruction for e in eps}),
+        "mean_caption_words": round(sum(words) / n, 2) if n else 0.0,
+        "relations_per_episode": round(sum(len(e.truth.relations) for e in eps) / n, 3) if n else 0.0,
+        "splits": ",".join(sorted({e.split for e in eps})),
+    }
+
+
+def cmd_stats(args: argparse.Namespace) -> int:
+    st = stats_of(_load(args.file))
+    if args.json:
+        print(json.dumps(st))
+    else:
+        w = max(len(k) for k in st)
+        for k, v in st.items():
+            print(f"{k.ljust(w)}  {v}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from services.sim.scene import build_scene
+    from services.sim.topdown import Marks, render_topdown, write_png
+
+    ep = _episode(args.episodes, args.index)
+    traj: list[tuple[float, float]] = []
+    if args.trajectory:
+        try:
+            pts = json.loads(Path(args.trajectory).read_text())
+            traj = [(float(p[0]), float(p[1])) for p in pts]
+        except (OSError, ValueError, TypeError, IndexError, KeyError) as exc:
+            raise CliError(f"--trajectory: expected a JSON list of [x, y] points ({exc})") from None
+        if not all(math.isfinite(v) for p in traj for v in p):
+            raise CliError("--trajectory: points must be finite")
+    if not 5 <= args.px_per_m <= 400:
+        raise CliError("--px-per-m must be within 5..400")
+    scene = build_scene(ep.scene_seed)
+    vp = tuple(ep.truth.viewpoint_xy) if ep.truth.viewpoint_xy else None
+    marks = Marks(target_id=ep.object_instance_id, distractor_ids=list(ep.distractor_ids),
+                  context_ids=[c.instance_id for c in ep.truth.context],
+                  start=(ep.start.x_m, ep.start.y_m, ep.start.yaw_rad), viewpoint=vp, trajectory=traj,
+                  title=f"{ep.episode_id}: {ep.instruction}")
+    try:
+        write_png(args.out, render_topdown(scene, marks, args.px_per_m))
+    except OSError as exc:
+        raise CliError(str(exc)) from None
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from services.sim.render import Renderer
+    from services.sim.scene import build_scene
+    from services.sim.topdown import write_png
+
+    ep = _episode(args.episodes, args.index)
+    scene = build_scene(ep.scene_seed)
+    f = Renderer(scene.mesh).render(ep.start.x_m, ep.start.y_m, ep.start.yaw_rad)
+    d = (np.clip(f.depth_m / 5.0, 0, 1) * 255).astype(np.uint8)
+    ids = f.instance_ids.astype(np.int64)
+    pal = np.random.default_rng(0).integers(40, 255, size=(int(ids.max()) + 1, 3)).astype(np.uint8)
+    pal[0] = 0
+    img = np.concatenate([f.rgb, np.stack([d] * 3, -1), pal[ids]], axis=1)
+    try:
+        write_png(args.out, img)
+    except OSError as exc:
+        raise CliError(str(exc)) from None
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,158 @@
+"""Record the bus to MCAP and replay it with the original timing.
+
+Each Zenoh key becomes an MCAP channel (topic = the key); each message type a schema (name = the message
+class, encoding ``jsonschema``, data = its JSON Schema), so Foxglove and the ``mcap`` CLI list what was
+recorded. Message data are the exact Context-Nav payloads (message encoding ``cnav/1``: JSON header plus
+arrays, see ``services/common/codec.py``), so a replay is byte-identical to the live run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from services.common import messages
+from services.common.bus import Bus
+from services.common.codec import CodecError, peek_type
+
+log = logging.getLogger(__name__)
+MESSAGE_ENCODING = "cnav/1"
+_MODELS = {m.__name__: m for m in messages.ALL_MESSAGES}
+
+
+@dataclass
+class RecordStats:
+    messages: int = 0
+    bytes: int = 0
+    unknown: int = 0
+    topics: dict[str, int] = field(default_factory=dict)
+
+
+class McapRecorder:
+    """Writes payloads to an MCAP file; one channel per key, one schema per message type."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._fh = open(self.path, "wb")
+        self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
+        self._writer.start(profile="contextnav", library="contextnav-recorder")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.stats = RecordStats()
+
+    def _schema_id(self, type_name: str) -> int:
+        if type_name not in self._schemas:
+            model = _MODELS.get(type_name)
+            data = json.dumps(model.model_json_schema()).encode() if model else b"{}"
+            self._schemas[type_name] = self._writer.register_schema(type_name, "jsonschema", data)
+        return self._schemas[type_name]
+
+    def add(self, key: str, payload: bytes, t_s: float) -> None:
+        try:
+            type_name = peek_type(payload)
+        except CodecError:
+            type_name = "unknown"
+            self.stats.unknown += 1
+        ch_key = f"{key}\0{type_name}"
+        if ch_key not in self._channels:
+            self._channels[ch_key] = self._writer.register_channel(key, MESSAGE_ENCODING, self._schema_id(type_name))
+        t_ns = int(t_s * 1e9)
+        self._writer.add_message(self._channels[ch_key], log_time=t_ns, data=payload, publish_time=t_ns,
+                                 sequence=self.stats.messages)
+        self.stats.messages += 1
+        self.stats.bytes += len(payload)
+        self.stats.topics[key] = self.stats.topics.get(key, 0) + 1
+
+    def close(self) -> None:
+        self._writer.finish()
+        self._fh.close()
+
+
+def record(bus: Bus, path: str | Path, key: str = "cnav/**", stop: threading.Event | None = None,
+           duration_s: float | None = None, on_message: Callable[[RecordStats], None] | None = None,
+           max_messages: int | None = None) -> RecordStats:
+    """Subscribe to ``key`` and write everything to ``path`` until ``stop`` is set, ``duration_s`` has
+    passed or ``max_messages`` are written."""
+    stop = stop or threading.Event()
+    sub = bus.subscribe_raw(key, maxsize=8192)
+    rec = McapRecorder(path)
+    t_end = None if duration_s is None else time.monotonic() + duration_s
+    try:
+        while not stop.is_set() and (t_end is None or time.monotonic() < t_end) and \
+                (max_messages is None or rec.stats.messages < max_messages):
+            item = sub.get(timeout_s=0.2)
+            if item is None:
+                continue
+            rec.add(*item)
+            if on_message:
+                on_message(rec.stats)
+        while (max_messages is None or rec.stats.messages < max_messages) and \
+                (item := sub.get(timeout_s=0.0)) is not None:  # what arrived before the stop
+            rec.add(*item)
+    finally:
+        rec.close()
+        sub.close()
+    if sub.counts.dropped:
+        log.warning("recorder queue overflowed: %d messages lost", sub.counts.dropped)
+    return rec.stats
+
+
+def read(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, bytes, float]]:
+    """``(key, payload, log_time_s)`` in log-time order."""
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+            yield channel.topic, message.data, message.log_time / 1e9
+
+
+def recorded_keys(path: str | Path, topics: list[str] | None = None) -> list[str]:
+    """The keys (MCAP topics) a recording holds, or those of ``topics`` it holds."""
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    keys = {c.topic for c in summary.channels.values()} if summary is not None else {k for k, _, _ in read(path)}
+    return sorted(k for k in keys if topics is None or k in topics)
+
+
+def wait_for_subscribers(bus: Bus, keys: list[str], timeout_s: float) -> list[str]:
+    """Wait until a subscriber on each of ``keys`` is known to ``bus``'s session (a put before that is
+    silently lost), at most ``timeout_s`` in all; returns the keys still without one."""
+    pubs = {k: bus.publisher(k) for k in keys}
+    deadline = time.monotonic() + timeout_s
+    try:
+        for p in pubs.values():
+            p.wait_matched(max(0.0, deadline - time.monotonic()))
+        return [k for k, p in pubs.items() if not p.matched]
+    finally:
+        for p in pubs.values():
+            p.close()
+
+
+def replay(bus: Bus, path: str | Path, speed: float = 1.0, topics: list[str] | None = None,
+           stop: threading.Event | None = None) -> int:
+    """Republish a recording with its original inter-message timing (scaled by ``speed``; 0 = as fast as
+    possible). Returns the number of messages sent."""
+    if speed < 0:
+        raise ValueError("speed must be >= 0")
+    stop = stop or threading.Event()
+    n = 0
+    t0_wall = time.monotonic()
+    t0_log = None
+    for key, payload, t_log in read(path, topics):
+        if stop.is_set():
+            break
+        t0_log = t_log if t0_log is None else t0_log
+        if speed > 0:
+            wait = (t_log - t0_log) / speed - (time.monotonic() - t0_wall)
+            if wait > 0:
+                stop.wait(wait)
+        bus.put_raw(key, payload)
+        n += 1
+    return n

@@ -1,0 +1,49 @@
+"""The stack's Zenoh router: a Zenoh session in router mode on a fixed loopback TCP endpoint.
+
+Deployments use the official ``zenohd`` image with ``deploy/zenoh-router.json5``; locally this process
+plays the same role so that nothing beyond the Python wheels is needed.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from services.common.bus import Bus, BusSettings
+from services.common.runtime import configure_logging
+from services.common.settings import DEFAULT_ZENOH_PORT, LOOPBACK
+
+log = logging.getLogger("contextnav.router")
+
+
+class RouterSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CNAV_ROUTER_", extra="ignore")
+
+    host: str = Field(default=LOOPBACK, description="Address the router listens on")
+    port: int = Field(default=DEFAULT_ZENOH_PORT, ge=1, le=65535, description="Router TCP port")
+    config_file: str | None = Field(default=None, description="Zenoh JSON5 router config (ACL, TLS, ...)")
+    log_level: str = Field(default="INFO", validation_alias=AliasChoices("CNAV_LOG_LEVEL", "log_level"))
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/{self.host}:{self.port}"
+
+
+def main(settings: RouterSettings | None = None) -> int:
+    settings = settings or RouterSettings()
+    configure_logging(settings.log_level)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    bus_settings = BusSettings(mode="router", listen=[settings.endpoint], connect=[],
+                               config_file=settings.config_file)
+    with Bus(bus_settings, name="router"):
+        log.info("zenoh router listening on %s", settings.endpoint)
+        print(f"zenoh router ready on {settings.endpoint}", flush=True)
+        stop.wait()
+    log.info("router stopped")
+    return 0

@@ -1,0 +1,75 @@
+"""Frontiers: navigable explored cells next to unknown space, grouped, scored by the value map.
+
+A frontier cell is navigable (explored and clear of inflated obstacles) and 4-adjacent to an unexplored
+cell that is not known to be solid, and is not solid itself (a wall or obstacle cell is known even when the floor at it was never
+seen: the strip behind a bookshelf, up to the wall, is not an opening). Only frontiers reachable from the
+agent through navigable cells count, when the agent's cell is given. Cells are grouped 8-connected; groups smaller than ``min_cells`` are dropped (depth holes, not
+openings). Each group's waypoint is its cell nearest to the group's centroid (the centroid itself may lie
+off the frontier, in unknown space or an obstacle), and its value is the best value-map value within
+``value_radius_m`` of the waypoint among cells the value map has seen.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from services.common.geometry import GridSpec
+from services.common.messages import Frontier
+from services.mapping.grid import cells_of
+
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+
+
+def frontier_cells(navigable: np.ndarray, explored: np.ndarray, solid: np.ndarray | None = None) -> np.ndarray:
+    """uint8 mask of navigable cells with an unexplored, non-solid 4-neighbour (outside the window is
+    unexplored)."""
+    unknown = (explored == 0) if solid is None else ((explored == 0) & (solid == 0))
+    unknown = unknown.astype(np.uint8)
+    unknown = cv2.copyMakeBorder(unknown, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    near_unknown = cv2.dilate(unknown, _CROSS)[1:-1, 1:-1]
+    cells = (navigable > 0) & (near_unknown > 0)
+    if solid is not None:
+        cells &= solid == 0  # a wall line (even one seen only high up) is no way out
+    return cells.astype(np.uint8)
+
+
+def find_frontiers(navigable: np.ndarray, explored: np.ndarray, value: np.ndarray, conf: np.ndarray,
+                   spec: GridSpec, *, min_cells: int, value_radius_m: float, solid: np.ndarray | None = None,
+                   agent_cell: tuple[int, int] | None = None, room_of=None) -> tuple[list[Frontier], np.ndarray]:
+    """Frontier groups of a window. Returns (frontiers, label image int32 with the frontier id, -1 none).
+
+    ``solid``: wall/obstacle cells (uint8); ``agent_cell``: the agent's (row, col) in the window, to keep
+    reachable frontiers only; ``room_of(x, y) -> int`` gives each frontier's room id.
+    """
+    cells = frontier_cells(navigable, explored, solid)
+    if agent_cell is not None and 0 <= agent_cell[0] < cells.shape[0] and 0 <= agent_cell[1] < cells.shape[1] \
+            and navigable[agent_cell] > 0:
+        _, reach = cv2.connectedComponents(navigable.astype(np.uint8), connectivity=8)
+        cells &= (reach == reach[agent_cell]).astype(np.uint8)
+    labels_img = np.full(cells.shape, -1, np.int32)
+    if not cells.any():
+        return [], labels_img
+    n, comp, stats, cents = cv2.connectedComponentsWithStats(cells, connectivity=8)
+    r = cells_of(spec, value_radius_m)
+    seen = conf > 0
+    out: list[Frontier] = []
+    for c in range(1, n):
+        size = int(stats[c, cv2.CC_STAT_AREA])
+        if size < min_cells:
+            continue
+        ii, jj = np.nonzero(comp == c)
+        cx, cy = cents[c]  # (col, row)
+        k = int(np.argmin((jj - cx) ** 2 + (ii - cy) ** 2))
+        wi, wj = int(ii[k]), int(jj[k])
+        i0, i1 = max(0, wi - r), min(cells.shape[0], wi + r + 1)
+        j0, j1 = max(0, wj - r), min(cells.shape[1], wj + r + 1)
+        gi, gj = np.ogrid[i0:i1, j0:j1]
+        disk_ = ((gi - wi) ** 2 + (gj - wj) ** 2 <= r * r) & seen[i0:i1, j0:j1]
+        val = float(value[i0:i1, j0:j1][disk_].max()) if disk_.any() else 0.0
+        x, y = spec.to_world(wi, wj)
+        fid = len(out)
+        labels_img[comp == c] = fid
+        out.append(Frontier(id=fid, x_m=float(x), y_m=float(y), size_cells=size, value=val,
+                            room_id=room_of(float(x), float(y)) if room_of else -1))
+    return out, labels_img

@@ -1,0 +1,188 @@
+"""Episode and step bookkeeping of one robot: which frame and detections belong together, when to reset.
+
+Rules (docs/step-loop.md):
+
+* A frame of a new episode id resets the robot's maps (so does a goal of a new episode). Messages of an
+  episode that already ended are stale and dropped.
+* Geometry (obstacles, explored, walls) is built from every frame as soon as it arrives, even before a
+  goal exists; instances and the value map need that frame's detections.
+* Step ``t`` is mapped semantically, and ``MapState(t)`` produced, only when both ``Frame(t)`` and
+  ``Detections(t)`` of the current episode are held. Late or duplicate messages are dropped and counted;
+  so are malformed ones (wrong shapes, NaN depth or similarity) and ones of an unknown episode.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, OrderedDict, deque
+
+import numpy as np
+
+from services.common.codec import CodecError
+from services.common.messages import ActiveGoal, Detections, Frame, MapState
+from services.mapping.mapper import FrameData, Mapper, prepare_frame
+from services.mapping.settings import MapParams
+
+Output = tuple[MapState, dict[str, np.ndarray]]
+DROP_REASONS = ("late", "duplicate", "unknown_episode", "stale_episode", "bad_frame", "bad_detections",
+                "wrong_robot", "unmatched")
+
+
+class RobotSession:
+    """Per-robot state of the mapping service."""
+
+    def __init__(self, robot: str, params: MapParams, pending_steps: int = 8):
+        self.robot = robot
+        self.params = params
+        self.pending_steps = pending_steps
+        self.episode_id: str | None = None
+        self.last_frame_stamp_s = float("-inf")
+        self.goal: ActiveGoal | None = None
+        self.mapper: Mapper | None = None
+        self.frames: OrderedDict[int, tuple[FrameData, dict[str, float]]] = OrderedDict()
+        self.pending: OrderedDict[int, tuple[Detections, dict[str, np.ndarray]]] = OrderedDict()
+        self.geo_step = -1
+        self.sem_step = -1
+        self.finished: deque[str] = deque(maxlen=64)
+        self.drops: Counter[str] = Counter()
+        self.last_error = ""
+        self.states = 0
+        self.last_seen_s = time.monotonic()
+        self.last_timings_ms: dict[str, float] = {}
+        self.last_state: Output | None = None      # the newest map state, sent again on a repeated frame
+
+    # ---- episodes -------------------------------------------------------------------------------
+    def _drop(self, reason: str, why: str = "") -> list[Output]:
+        self.drops[reason] += 1
+        if why:
+            self.last_error = f"{reason}: {why}"
+        return []
+
+    def _start(self, episode_id: str) -> None:
+        if self.episode_id is not None:
+            self.finished.append(self.episode_id)
+        self.episode_id = episode_id
+        self.mapper = None  # created at the episode's first frame, centred on it
+        self.frames.clear()
+        self.pending.clear()
+        self.geo_step = self.sem_step = -1
+        self.last_state = None
+        if self.goal is not None and self.goal.episode_id != episode_id:
+            self.goal = None
+
+    def _current_or_new(self, episode_id: str) -> bool:
+        """Adopt ``episode_id`` if it is new; False if it is stale (already ended)."""
+        if episode_id == self.episode_id:
+            return True
+        if episode_id in self.finished:
+            return False
+        self._start(episode_id)
+        return True
+
+    @property
+    def all_confirmed(self) -> bool:
+        """Category verification switched off for this goal: every detection counts as confirmed."""
+        return bool(self.goal is not None and self.goal.episode_id == self.episode_id
+                    and not self.goal.options.verify_category)
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    def on_goal(self, goal: ActiveGoal) -> None:
+        self.last_seen_s = time.monotonic()
+        if not self._current_or_new(goal.episode_id):
+            self._drop("stale_episode", f"goal of ended episode {goal.episode_id}")
+            return
+        self.goal = goal if goal.active else None
+
+    def on_frame(self, frame: Frame, arrays: dict[str, np.ndarray]) -> list[Output]:
+        self.last_seen_s = time.monotonic()
+        if frame.robot != self.robot:
+            return self._drop("wrong_robot", f"frame names robot {frame.robot}")
+        if frame.step == 0 and frame.stamp_s > self.last_frame_stamp_s and (
+                frame.episode_id in self.finished or (frame.episode_id == self.episode_id and self.geo_step >= 0)):
+            # A fresh first frame of a known episode: the simulator restarted it (the same episode run
+            # again, e.g. for another planner mode). A merely late step-0 frame is older than the newest.
+            if frame.episode_id in self.finished:
+                self.finished.remove(frame.episode_id)
+            if frame.episode_id == self.episode_id:
+                self.episode_id = None
+            self._start(frame.episode_id)
+        self.last_frame_stamp_s = max(self.last_frame_stamp_s, frame.stamp_s)
+        if not self._current_or_new(frame.episode_id):
+            return self._drop("stale_episode", frame.episode_id)
+        if frame.step <= self.geo_step:
+            if frame.step == self.geo_step and self.last_state is not None and self.last_state[0].step == frame.step:
+                # The current frame again: someone (the runner after a restart) is still waiting for its
+                # map state, which may have reached nobody (a planner paused in degraded mode): send it again.
+                self._drop("duplicate", f"frame {frame.step}: map state sent again")
+                return [self.last_state]
+            return self._drop("duplicate" if frame.step == self.geo_step else "late", f"frame {frame.step}")
+        try:
+            fd = prepare_frame(frame, arrays, self.params)
+        except (CodecError, ValueError) as exc:
+            return self._drop("bad_frame", str(exc))
+        if self.mapper is None:
+            self.mapper = Mapper(self.params, frame.pose.x_m, frame.pose.y_m)
+        t0 = time.perf_counter()
+        timings = self.mapper.add_geometry(fd)
+        timings["geometry_ms"] = (time.perf_counter() - t0) * 1000.0
+        self.geo_step = frame.step
+        self.frames[frame.step] = (fd, timings)
+        while len(self.frames) > self.pending_steps:
+            self.frames.popitem(last=False)
+        # Detections that were waiting for this frame; older waiting ones can never match now.
+        for s in [s for s in self.pending if s < frame.step]:
+            del self.pending[s]
+            self._drop("unmatched", f"detections {s} without a frame")
+        if frame.step in self.pending:
+            dets, darr = self.pending.pop(frame.step)
+            return self._semantics(dets, darr)
+        return []
+
+    def on_detections(self, dets: Detections, arrays: dict[str, np.ndarray]) -> list[Output]:
+        self.last_seen_s = time.monotonic()
+        if dets.robot != self.robot:
+            return self._drop("wrong_robot", f"detections name robot {dets.robot}")
+        if dets.episode_id != self.episode_id:
+            reason = "stale_episode" if dets.episode_id in self.finished else "unknown_episode"
+            return self._drop(reason, dets.episode_id)
+        if dets.step <= self.sem_step:
+            return self._drop("duplicate" if dets.step == self.sem_step else "late", f"detections {dets.step}")
+        if dets.step in self.frames:
+            return self._semantics(dets, arrays)
+        if dets.step < self.geo_step:
+            return self._drop("late", f"detections {dets.step}: its frame is gone")
+        self.pending[dets.step] = (dets, arrays)
+        while len(self.pending) > self.pending_steps:
+            s, _ = self.pending.popitem(last=False)
+            self._drop("unmatched", f"detections {s} without a frame")
+        return []
+
+    def _semantics(self, dets: Detections, arrays: dict[str, np.ndarray]) -> list[Output]:
+        assert self.mapper is not None
+        fd, geo = self.frames[dets.step]
+        t0 = time.perf_counter()
+        try:
+            timings = self.mapper.add_semantics(fd, dets, arrays, all_confirmed=self.all_confirmed)
+        except (CodecError, ValueError, IndexError) as exc:
+            return self._drop("bad_detections", str(exc))
+        self.sem_step = dets.step
+        timings.update(geo)
+        msg, out = self.mapper.map_state(dets.episode_id, dets.step, self.robot, timings)
+        msg.timings_ms["total_ms"] = float(geo.get("geometry_ms", 0.0) + (time.perf_counter() - t0) * 1000.0)
+        self.last_timings_ms = dict(msg.timings_ms)
+        self.states += 1
+        self.last_state = (msg, out)
+        # Frames up to this step are done with.
+        for s in [s for s in self.frames if s < dets.step]:
+            del self.frames[s]
+        return [(msg, out)]
+
+    # ---- views ----------------------------------------------------------------------------------
+    def describe(self) -> dict:
+        m = self.mapper
+        return {"robot": self.robot, "episode_id": self.episode_id,
+                "goal_id": self.goal.goal_id if self.goal else None, "frames_step": self.geo_step,
+                "state_step": self.sem_step, "map_states": self.states,
+                "instances": len(m.instances.landmarks) if m else 0,
+                "observations": len(m.instances.observations) if m else 0,
+                "drops": dict(self.drops), "last_error": self.last_error, "timings_ms": self.last_timings_ms}

@@ -1,0 +1,178 @@
+"""Wall-only map: vertical planes found by iterative RANSAC, rasterised into a persistent layer.
+
+Per frame (paper, Sec. 3.2 and supplement "Wall-map RANSAC"): depth points range-gated to
+``[wall_range_min_m, wall_range_max_m]`` and height-gated to ``[wall_min_z_m, wall_max_z_m]``, voxel
+down-sampled (so that "at least 400 inliers" means a fixed wall *area*, whatever the distance), then
+open3d's RANSAC plane fit is run repeatedly, removing each plane's inliers. A plane is kept when it is
+vertical (``|n_z| <= wall_max_abs_nz``), has enough inliers, and spans enough height and floor length;
+non-vertical planes (ceiling, table tops) are removed and the search goes on. At most
+``wall_max_planes`` planes are kept per frame.
+
+The layer remembers per cell how many frames saw a wall there, the lowest wall point seen in it (cells
+only ever seen above ``lintel_min_z_m`` are door tops: they bound rooms, but one can see and walk under
+them) and the wall's direction (for the doorway rule in :mod:`services.mapping.rooms`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.mapping.grid import MapGrid, Window
+
+N_ORIENT_BINS = 12  # wall direction bins over [0, pi): 15 degrees each, centred on k * 15 degrees
+NO_ORIENT = 255
+
+
+@dataclass
+class WallPlane:
+    """One vertical plane of a frame: ``normal . p + offset = 0``; inliers in world metres."""
+
+    normal: np.ndarray
+    offset: float
+    inliers: np.ndarray
+    height_m: float
+    length_m: float
+
+    @property
+    def direction_rad(self) -> float:
+        """Direction of the wall along the floor, in ``[0, pi)``."""
+        return (math.atan2(self.normal[1], self.normal[0]) + math.pi / 2) % math.pi
+
+
+def voxel_down(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """One point (the first) per ``voxel_m`` voxel."""
+    if len(points) == 0:
+        return points
+    q = np.floor(points / voxel_m).astype(np.int64)
+    q -= q.min(axis=0)
+    dims = q.max(axis=0) + 1
+    keys = (q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2]
+    _, first = np.unique(keys, return_index=True)
+    return points[first]
+
+
+def tall_columns(s_m: np.ndarray, z_m: np.ndarray, bin_m: float, min_span_m: float) -> np.ndarray:
+    """Boolean mask of points whose ``bin_m`` stretch along the wall spans at least ``min_span_m`` in height."""
+    b = np.floor((s_m - s_m.min()) / bin_m).astype(np.int64)
+    n = int(b.max()) + 1
+    zmin = np.full(n, np.inf)
+    zmax = np.full(n, -np.inf)
+    np.minimum.at(zmin, b, z_m)
+    np.maximum.at(zmax, b, z_m)
+    return (zmax - zmin)[b] >= min_span_m
+
+
+def gate_wall_points(points_w: np.ndarray, depth_m: np.ndarray, range_min_m: float, range_max_m: float,
+                     min_z_m: float, max_z_m: float) -> np.ndarray:
+    """Points whose camera depth and world height are inside the wall gates."""
+    z = points_w[:, 2]
+    keep = (depth_m >= range_min_m) & (depth_m <= range_max_m) & (z >= min_z_m) & (z <= max_z_m)
+    return points_w[keep]
+
+
+def find_wall_planes(points_w: np.ndarray, *, voxel_m: float, inlier_m: float, min_inliers: int,
+                     max_iterations: int, max_abs_nz: float, max_planes: int, max_attempts: int,
+                     min_height_m: float, min_length_m: float, min_column_m: float = 0.3,
+                     seed: int = 0) -> list[WallPlane]:
+    """Iterative RANSAC for vertical planes in gated world points (N, 3), metres.
+
+    Inliers are kept only where the plane is at least ``min_column_m`` tall (per ``voxel_m`` stretch
+    along the wall); planes are kept when their kept inliers span ``min_height_m`` and ``min_length_m``.
+    """
+    import open3d as o3d  # local: heavy, and only this stage needs it
+
+    pts = voxel_down(np.asarray(points_w, np.float64), voxel_m)
+    planes: list[WallPlane] = []
+    o3d.utility.random.seed(seed)
+    for _ in range(max_attempts):
+        if len(planes) >= max_planes or len(pts) < max(min_inliers, 3):
+            break
+        cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts.astype(np.float32)))
+        model, idx = cloud.segment_plane(distance_threshold=inlier_m, ransac_n=3,
+                                         num_iterations=max_iterations, probability=0.9999)
+        idx = idx.numpy().astype(np.int64)
+        if len(idx) < min_inliers:
+            break  # the best plane left is too small: so is every other one
+        abcd = model.numpy().astype(np.float64)
+        norm = float(np.linalg.norm(abcd[:3])) or 1.0
+        n, d = abcd[:3] / norm, float(abcd[3]) / norm
+        inl = pts[idx]
+        keep = np.ones(len(pts), bool)
+        keep[idx] = False
+        pts = pts[keep]
+        if abs(n[2]) > max_abs_nz:
+            continue  # ceiling, floor or a table top: removed, not a wall
+        # Extent along the wall (horizontal, perpendicular to n) and in height, robust to stray inliers.
+        along = np.array([-n[1], n[0]])
+        along /= np.linalg.norm(along) or 1.0
+        s = inl[:, 0] * along[0] + inl[:, 1] * along[1]
+        # Keep only the stretches of the plane that are tall: an infinite plane also collects the thin
+        # line where it cuts the ceiling (or a table top), which would draw a wall across a room.
+        keep_in = tall_columns(s, inl[:, 2], voxel_m, min_column_m)
+        inl, s = inl[keep_in], s[keep_in]
+        if len(inl) < max(3, min_inliers // 2):
+            continue
+        lo, hi = np.percentile(s, [2, 98])
+        zlo, zhi = np.percentile(inl[:, 2], [2, 98])
+        if hi - lo < min_length_m or zhi - zlo < min_height_m:
+            continue
+        planes.append(WallPlane(n, d, inl, float(zhi - zlo), float(hi - lo)))
+    return planes
+
+
+class WallMap:
+    """Persistent wall layer: frames-seen count, lowest wall height and direction bin per cell."""
+
+    def __init__(self, grid: MapGrid, min_hits: int, lintel_min_z_m: float):
+        self.grid = grid
+        self.min_hits = min_hits
+        self.lintel_min_z_m = lintel_min_z_m
+        shape = grid.spec.shape
+        self.hits = np.zeros(shape, np.uint8)
+        self.min_z_m = np.full(shape, np.inf, np.float32)
+        self.orient = np.full(shape, NO_ORIENT, np.uint8)
+
+    def add(self, planes: list[WallPlane]) -> int:
+        """Rasterise a frame's planes; returns the number of cells touched."""
+        spec = self.grid.spec
+        all_cells: list[np.ndarray] = []
+        for pl in planes:
+            i, j = spec.to_cell(pl.inliers[:, 0], pl.inliers[:, 1])
+            ok = spec.inside(i, j)
+            if not np.any(ok):
+                continue
+            flat = i[ok] * spec.cols + j[ok]
+            z = pl.inliers[ok, 2].astype(np.float32)
+            cells, inv = np.unique(flat, return_inverse=True)
+            zmin = np.full(len(cells), np.inf, np.float32)
+            np.minimum.at(zmin, inv, z)
+            mz = self.min_z_m.reshape(-1)
+            mz[cells] = np.minimum(mz[cells], zmin)
+            # Bins centred on multiples of 15 degrees, so axis-aligned walls get exact 0/90 degree bins.
+            b = int(round(pl.direction_rad / math.pi * N_ORIENT_BINS)) % N_ORIENT_BINS
+            self.orient.reshape(-1)[cells] = b
+            all_cells.append(cells)
+        if not all_cells:
+            return 0
+        # Hits count frames, not planes: a cell two planes of one frame share counts once.
+        cells = np.unique(np.concatenate(all_cells))
+        h = self.hits.reshape(-1)
+        h[cells] = np.minimum(h[cells].astype(np.int16) + 1, 255).astype(np.uint8)
+        ci, cj = np.divmod(cells, spec.cols)
+        self.grid.grow_box(int(ci.min()), int(ci.max()), int(cj.min()), int(cj.max()))
+        return len(cells)
+
+    def barrier(self, win: Window) -> np.ndarray:
+        """Cells that bound rooms (walls and door tops), uint8 0/1."""
+        return (self.hits[win.slices] >= self.min_hits).astype(np.uint8)
+
+    def walls(self, win: Window) -> np.ndarray:
+        """Solid wall cells (seen below the lintel height): what blocks line of sight, uint8 0/1."""
+        return ((self.hits[win.slices] >= self.min_hits)
+                & (self.min_z_m[win.slices] <= self.lintel_min_z_m)).astype(np.uint8)
+
+    def orientation(self, win: Window) -> np.ndarray:
+        return self.orient[win.slices]

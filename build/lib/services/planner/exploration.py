@@ -1,0 +1,193 @@
+"""Frontier exploration policy (the paper's Sec. 3.3): initial look, value ranking, the room override.
+
+* An initial 360-degree look: ``initial_turns`` (12) turns of 30 degrees before anything else.
+* ``value`` mode: go to the reachable frontier with the highest value-map score; ``nearest`` mode
+  (the ablation): the reachable frontier with the shortest geodesic distance.
+* The room-level override, exactly once per episode: when a target candidate exists, one of its room's
+  context objects is still unseen, and that room still has frontiers, go to the nearest of them; once
+  that waypoint is reached (or abandoned) the flag is consumed and value ranking resumes.
+* Progress detection: a chosen frontier that cannot be reached, or is not approached for
+  ``stall_steps`` steps, costs one try; after ``max_tries`` its location is blacklisted.
+
+Frontier ids are not stable between map states, so the policy tracks its goal and the blacklist by
+location (metres). Geodesic distances come from a callable so that this module stays grid-agnostic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Sequence
+
+from services.common.messages import Frontier
+
+# (x_m, y_m) -> geodesic distance in metres from the agent (inf when unreachable) and the snapped goal.
+Reach = Callable[[float, float], tuple[float, tuple[float, float] | None]]
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    mode: Literal["value", "nearest"] = "value"
+    initial_turns: int = 12
+    reach_m: float = 0.5            # a frontier goal counts as reached this close
+    same_frontier_m: float = 0.5    # a frontier this close to the goal is the same frontier
+    blacklist_radius_m: float = 0.6
+    max_tries: int = 3
+    stall_steps: int = 20
+    progress_m: float = 0.25        # getting this much closer resets the stall timer
+    switch_margin: float = 0.05     # value mode: switch only to a frontier this much better
+    room_override: bool = True
+
+
+@dataclass
+class FrontierGoal:
+    x_m: float
+    y_m: float
+    value: float
+    room_id: int
+    reason: str
+    goal_xy: tuple[float, float]    # the reachable cell the planner drives to
+    override: bool = False
+    best_dist_m: float = math.inf
+    best_step: int = 0
+
+
+@dataclass
+class Explorer:
+    """Per-episode exploration state."""
+
+    cfg: ExplorationConfig = field(default_factory=ExplorationConfig)
+    turns_done: int = 0
+    override_used: bool = False
+    blacklist: list[tuple[float, float]] = field(default_factory=list)
+    tries: dict[tuple[int, int], int] = field(default_factory=dict)
+    goal: FrontierGoal | None = None
+    second_pass: bool = False
+    log: list[str] = field(default_factory=list)
+
+    # ---- initial look -----------------------------------------------------------------------------
+    @property
+    def looking(self) -> bool:
+        return self.turns_done < self.cfg.initial_turns
+
+    def look_turn(self) -> bool:
+        """Consume one turn of the initial look; False once it is over."""
+        if not self.looking:
+            return False
+        self.turns_done += 1
+        return True
+
+    # ---- blacklist ---------------------------------------------------------------------------------
+    def blacklisted(self, x_m: float, y_m: float) -> bool:
+        r = self.cfg.blacklist_radius_m
+        return any(math.hypot(x_m - bx, y_m - by) <= r for bx, by in self.blacklist)
+
+    def _key(self, x_m: float, y_m: float) -> tuple[int, int]:
+        s = self.cfg.blacklist_radius_m
+        return (int(math.floor(x_m / s)), int(math.floor(y_m / s)))
+
+    def fail(self, x_m: float, y_m: float, why: str) -> None:
+        """One failed try at the frontier near (x, y); blacklists it after ``max_tries``."""
+        k = self._key(x_m, y_m)
+        self.tries[k] = self.tries.get(k, 0) + 1
+        if self.tries[k] >= self.cfg.max_tries and not self.blacklisted(x_m, y_m):
+            self.blacklist.append((x_m, y_m))
+            self.log.append(f"blacklisted frontier ({x_m:.2f}, {y_m:.2f}): {why}")
+        if self.goal is not None and math.hypot(self.goal.x_m - x_m, self.goal.y_m - y_m) < 1e-6:
+            if self.goal.override:
+                self.override_used = True
+            self.goal = None
+
+    # ---- choice ------------------------------------------------------------------------------------
+    def choose(self, frontiers: Sequence[Frontier], reach: Reach, agent_xy: tuple[float, float], step: int,
+               override_room: int | None = None) -> FrontierGoal | None:
+        """The frontier to drive to this step (None when no reachable frontier is left).
+
+        ``override_room``: the candidate target's room when the caller found that one of its context
+        objects is still unseen there (conditions i and ii of the override); condition iii, frontiers in
+        that room, is checked here.
+        """
+        live = [f for f in frontiers if not self.blacklisted(f.x_m, f.y_m)]
+        ax, ay = agent_xy
+        exclude: list[tuple[float, float]] = []
+        if self.goal is not None:
+            g = self.goal
+            same = [f for f in live if math.hypot(f.x_m - g.x_m, f.y_m - g.y_m) <= self.cfg.same_frontier_m]
+            if math.hypot(ax - g.goal_xy[0], ay - g.goal_xy[1]) <= self.cfg.reach_m or not same:
+                if same:    # reached, yet the mapper still sees a frontier here: one try spent on it
+                    self.fail(g.x_m, g.y_m, "reached without clearing it")
+                    exclude.append((g.x_m, g.y_m))
+                self._release(reached=True)
+            else:
+                cur = max(same, key=lambda f: f.value)
+                d, snapped = reach(cur.x_m, cur.y_m)
+                if not math.isfinite(d) or snapped is None:
+                    self.fail(g.x_m, g.y_m, "unreachable")
+                else:
+                    g.value, g.goal_xy = cur.value, snapped
+                    if d < g.best_dist_m - self.cfg.progress_m:
+                        g.best_dist_m, g.best_step = d, step
+                    elif step - g.best_step >= self.cfg.stall_steps:
+                        self.fail(g.x_m, g.y_m, f"no progress in {self.cfg.stall_steps} steps")
+        if self.goal is not None and not self.goal.override and self.cfg.mode == "value":
+            better = [f for f in live if f.value > self.goal.value + self.cfg.switch_margin]
+            if better:
+                self._release(reached=False)
+        if self.goal is not None and self.goal.override is False and override_room is not None \
+                and self._override_ready(live, override_room):
+            self._release(reached=False)
+        if self.goal is not None:
+            return self.goal
+        # Reachability of every live frontier from one distance field.
+        scored = []
+        for f in live:
+            if any(math.hypot(f.x_m - ex, f.y_m - ey) <= self.cfg.same_frontier_m for ex, ey in exclude):
+                continue
+            d, snapped = reach(f.x_m, f.y_m)
+            if math.isfinite(d) and snapped is not None:
+                scored.append((f, d, snapped))
+            else:
+                self.fail(f.x_m, f.y_m, "unreachable")
+        if not scored:
+            if self.blacklist and not self.second_pass:
+                # Everything left was given up on: forget the blacklist once and try again (the map has
+                # grown since, so a frontier that was unreachable may not be any more).
+                self.second_pass = True
+                self.log.append(f"step {step}: no frontier left; clearing {len(self.blacklist)} blacklisted")
+                self.blacklist.clear()
+                self.tries.clear()
+                return self.choose(frontiers, reach, agent_xy, step, override_room)
+            return None
+        if override_room is not None and self._override_ready([s[0] for s in scored], override_room):
+            in_room = [s for s in scored if s[0].room_id == override_room]
+            f, d, snapped = min(in_room, key=lambda s: s[1])
+            self.override_used = True
+            self.goal = FrontierGoal(f.x_m, f.y_m, f.value, f.room_id, f"room override: nearest frontier of room "
+                                     f"{override_room}", snapped, override=True, best_dist_m=d, best_step=step)
+            self.log.append(f"step {step}: {self.goal.reason}")
+            return self.goal
+        if self.cfg.mode == "nearest":
+            f, d, snapped = min(scored, key=lambda s: (s[1], -s[0].value))
+            reason = "nearest frontier"
+        else:
+            f, d, snapped = max(scored, key=lambda s: (s[0].value, -s[1]))
+            reason = "highest-value frontier"
+        self.goal = FrontierGoal(f.x_m, f.y_m, f.value, f.room_id, reason, snapped, best_dist_m=d, best_step=step)
+        return self.goal
+
+    def forgive(self) -> None:
+        """Forget the blacklist (the caller changed what is reachable, e.g. dropped blocked-cell marks)."""
+        if self.blacklist:
+            self.log.append(f"clearing {len(self.blacklist)} blacklisted frontiers: reachability changed")
+        self.blacklist.clear()
+        self.tries.clear()
+
+    def _override_ready(self, frontiers: Sequence[Frontier], room: int) -> bool:
+        return self.cfg.room_override and not self.override_used and room >= 0 and \
+            any(f.room_id == room for f in frontiers)
+
+    def _release(self, reached: bool) -> None:
+        # The override flag is consumed by the override waypoint, whether reached or abandoned.
+        if self.goal is not None and self.goal.override:
+            self.override_used = True
+        self.goal = None

@@ -1,0 +1,749 @@
+"""Wiring of the planner service: Zenoh keys and HTTP routes (domain code lives in sibling modules).
+
+HTTP (the stack's public face):
+  ``POST /goals``          {text | intrinsic_text/extrinsic_text, target?, robot?, episode_id?, options?,
+                           parsed?, replace?} -> 201 {goal_id, ...}; 409 while the robot runs a goal
+                           unless ``replace`` (body or query) is true.
+  ``GET /goals/{id}``      state, steps, current candidate, rejected candidates with reasons.
+  ``DELETE /goals/{id}``   cancels.
+  ``GET /status``          every robot's goal and the step-loop counters.
+  ``GET /``, ``WS /ws``    the live viewer (:mod:`services.planner.viewer`), unless ``viewer`` is off.
+Bus (one process serves many robots; per-robot state keyed by the ``{robot}`` key chunk):
+  publishes ``cnav/{robot}/goal`` (ActiveGoal), ``cnav/{robot}/action`` (Action), ``cnav/{robot}/status``
+  (EpisodeStatus, one per step), all reliable;
+  consumes ``cnav/*/map/state`` (MapState) and ``cnav/*/sim/episode`` (EpisodeResult: only to close the
+  goal's record when a simulator or robot bridge reports the episode's end);
+  queries ``cnav/{robot}/perception/vqa`` for attribute questions;
+  watches the liveliness tokens ``cnav/*/alive/*``: while a required service (``required_services``,
+  default perception and mapping) is lost, every running goal is ``degraded`` (named in ``GET /status``,
+  ``GET /goals/{id}`` and ``EpisodeStatus.missing_services``) and no action is sent; when it is back the
+  goal resumes (after a mapping restart, on the fresh map with a fresh decision state). docs/reliability.md.
+It never reads ``cnav/{robot}/sim/truth``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from collections import OrderedDict
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+from fastapi import Depends, FastAPI, Query
+from fastapi.responses import JSONResponse
+from prometheus_client import Counter, Histogram
+from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_validator
+
+from services.common.bus import Bus, BusError, BusSettings, Publisher
+from services.common.codec import CodecError
+from services.common.http import ServiceState, create_app, require_token, serve
+from services.common.keys import Keys, all_alive, all_robots, parse_alive, robot_of, validate_robot
+from services.common.messages import (
+    Action,
+    ActionType,
+    ActiveGoal,
+    AttributeQuestion,
+    EpisodeResult,
+    EpisodeState,
+    EpisodeStatus,
+    InstanceSummary,
+    MapState,
+    ParsedGoal,
+    PlannerOptions,
+    Rejection,
+    Verdict,
+    VQAKind,
+    VQAReply,
+    VQARequest,
+    verdict_of_score,
+)
+from services.common.runtime import Worker, configure_logging, open_service_bus
+from services.planner.episode import EpisodeRunner, goal_for_mode
+from services.planner.intrinsic import View
+from services.planner.settings import Settings
+
+SERVICE = "planner"
+log = logging.getLogger(__name__)
+
+STEPS = Counter("cnav_planner_steps_total", "Map states turned into actions", ["action"])
+DROPPED = Counter("cnav_planner_dropped_total", "Map states not acted on", ["why"])
+DECIDE_S = Histogram("cnav_planner_decide_seconds", "Decision time per step",
+                     buckets=(0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1, 2, 5))
+VQA = Counter("cnav_planner_vqa_total", "VQA questions asked", ["ok"])
+
+TERMINAL = (EpisodeState.SUCCEEDED, EpisodeState.STOPPED, EpisodeState.FAILED, EpisodeState.CANCELLED)
+
+
+# --------------------------------------------------------------------------------------------------
+# HTTP schemas
+
+
+class OptionsIn(BaseModel):
+    """Per-goal overrides of the planner's ablation settings (absent fields keep the defaults)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: PlannerOptions.model_fields["mode"].annotation | None = None  # type: ignore[valid-type]
+    exploration: PlannerOptions.model_fields["exploration"].annotation | None = None  # type: ignore[valid-type]
+    verify_category: bool | None = None
+    verify_intrinsic: bool | None = None
+    verify_extrinsic: bool | None = None
+    room_override: bool | None = None
+
+
+class GoalCreate(BaseModel):
+    """Body of ``POST /goals``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    text: StrictStr | None = Field(default=None, min_length=1, max_length=2000, description="Free-form goal")
+    target: StrictStr | None = Field(default=None, min_length=1, max_length=128, description="Target category")
+    intrinsic_text: StrictStr | None = Field(default=None, max_length=2000)
+    extrinsic_text: StrictStr | None = Field(default=None, max_length=2000)
+    robot: StrictStr | None = Field(default=None, description="Robot namespace; the service default if absent")
+    episode_id: StrictStr | None = Field(default=None, min_length=1, max_length=128,
+                                         description="Act only on map states of this episode (absent: adopt the "
+                                                     "first one that arrives)")
+    options: OptionsIn | None = None
+    parsed: ParsedGoal | None = Field(default=None, description="A ready structured goal: skips the parser")
+    replace: bool = Field(default=False, description="Replace a goal the robot is running (else 409)")
+
+    @model_validator(mode="after")
+    def _need_text(self) -> GoalCreate:
+        if self.parsed is None and not (self.text or self.intrinsic_text or self.extrinsic_text):
+            raise ValueError("text: give text (or intrinsic_text/extrinsic_text, or parsed)")
+        if self.robot is not None:
+            validate_robot(self.robot)
+        return self
+
+
+class RejectionPublic(BaseModel):
+    instance_id: int
+    category: str
+    reason: str
+    step: int
+    center_m: list[float] | None = None
+
+
+class GoalPublic(BaseModel):
+    """What ``GET /goals/{id}`` returns."""
+
+    goal_id: str
+    robot: str
+    episode_id: str | None
+    state: EpisodeState
+    reason: str = ""
+    steps: int = 0
+    last_step: int | None = None
+    candidate_id: int | None = None
+    candidate: dict[str, Any] | None = None
+    rejections: list[RejectionPublic] = Field(default_factory=list)
+    candidates: list[dict[str, Any]] = Field(default_factory=list, description=(
+        "Every instance of the target's category seen: id, centre, state (unconfirmed, pending, rejected, "
+        "accepted), reason, and the checks' verdicts step by step"))
+    exploration: list[str] = Field(default_factory=list, description=(
+        "The explorer's latest notes: frontiers given up on and why, blacklist clearings, room overrides"))
+    options: PlannerOptions
+    parsed: ParsedGoal | None = None
+    text: str | None = None
+    created_s: float
+    updated_s: float
+    vqa_calls: int = 0
+    result: dict[str, Any] | None = None
+    missing_services: list[str] = Field(default_factory=list,
+                                        description="Required services lost while the goal is 'degraded'")
+    degraded_s: float = Field(default=0.0, description="Seconds spent degraded so far")
+    map_restarts: int = Field(default=0, description="Times the mapping service came back with an empty map")
+
+
+# --------------------------------------------------------------------------------------------------
+# Liveness of the services a running episode needs
+
+
+class ServiceLiveness:
+    """Which required services are up, from the set of live liveliness keys (plain bookkeeping).
+
+    A service is *lost* once its token, seen since the planner started, has vanished; a service never seen
+    is *unseen*: reported, but not a reason to pause (map states prove their producers exist, and a map
+    source without tokens, such as a test or a replay, must still be served). With ``per_robot`` a robot
+    needs its own ``cnav/{robot}/alive/{service}``; by default any instance of the service counts, since
+    one process serves every robot on the bus.
+    """
+
+    def __init__(self, required: list[str], per_robot: bool = False):
+        self.required = list(required)
+        self.per_robot = per_robot
+        self._alive: set[tuple[str, str]] = set()       # (robot, service) with a live token
+        self._seen: set[tuple[str, str]] = set()        # ... ever seen; robot "*" = any robot
+
+    def update(self, alive_keys: set[str]) -> None:
+        alive = set()
+        for key in alive_keys:
+            try:
+                alive.add(parse_alive(key))
+            except ValueError:
+                continue
+        self._alive = alive
+        self._seen |= alive | {("*", svc) for _, svc in alive}
+
+    def _up(self, robot: str, svc: str) -> bool:
+        if self.per_robot:
+            return (robot, svc) in self._alive
+        return any(s == svc for _, s in self._alive)
+
+    def _was_seen(self, robot: str, svc: str) -> bool:
+        return ((robot, svc) if self.per_robot else ("*", svc)) in self._seen
+
+    def missing(self, robot: str) -> list[str]:
+        """Required services lost for ``robot`` (seen before, no live token now)."""
+        return [svc for svc in self.required if self._was_seen(robot, svc) and not self._up(robot, svc)]
+
+    def snapshot(self) -> dict[str, str]:
+        """``service -> alive | lost | unseen`` of every required service (any robot)."""
+        out = {}
+        for svc in self.required:
+            up = any(s == svc for _, s in self._alive)
+            out[svc] = "alive" if up else ("lost" if ("*", svc) in self._seen else "unseen")
+        return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Per-robot goal records
+
+
+@dataclass
+class GoalRecord:
+    goal_id: str
+    robot: str
+    episode_id: str | None
+    options: PlannerOptions
+    text: str | None
+    state: EpisodeState = EpisodeState.PARSING
+    reason: str = ""
+    parsed: ParsedGoal | None = None
+    runner: EpisodeRunner | None = None
+    created_s: float = field(default_factory=time.time)
+    updated_s: float = field(default_factory=time.time)
+    steps: int = 0
+    last_step: int | None = None
+    candidate: InstanceSummary | None = None
+    rejections: list[Rejection] = field(default_factory=list)
+    result: EpisodeResult | None = None
+    published_s: float = 0.0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    # Degraded mode: what is missing now, what was lost during this spell, the state to go back to, the
+    # newest map state held back meanwhile, and totals.
+    missing: list[str] = field(default_factory=list)
+    lost: set[str] = field(default_factory=set)
+    resume_state: EpisodeState | None = None
+    held: tuple[str, MapState, dict] | None = None
+    degraded_since: float | None = None
+    degraded_s: float = 0.0
+    map_restarts: int = 0
+    needs_goal: bool = False                 # re-announce the goal until a fresh map state arrives
+    earlier_rejections: list[Rejection] = field(default_factory=list)   # from maps before a mapping restart
+
+    @property
+    def running(self) -> bool:
+        return self.state not in TERMINAL
+
+    def public(self) -> GoalPublic:
+        cand = None
+        if self.candidate is not None:
+            c = self.candidate
+            cand = {"id": c.id, "category": c.category, "center_m": c.center_m, "room_id": c.room_id,
+                    "confirmed": c.confirmed, "best_score": c.best_score}
+        return GoalPublic(goal_id=self.goal_id, robot=self.robot, episode_id=self.episode_id, state=self.state,
+                          reason=self.reason, steps=self.steps, last_step=self.last_step,
+                          candidate_id=self.candidate.id if self.candidate else None, candidate=cand,
+                          rejections=[RejectionPublic(**r.model_dump()) for r in self.rejections],
+                          candidates=self.runner.verifier.candidate_log() if self.runner else [],
+                          exploration=list(self.runner.explorer.log[-40:]) if self.runner else [],
+                          options=self.options, parsed=self.parsed, text=self.text, created_s=self.created_s,
+                          updated_s=self.updated_s,
+                          vqa_calls=self.runner.vqa_calls if self.runner else 0,
+                          result=self.result.model_dump(mode="json") if self.result else None,
+                          missing_services=list(self.missing), degraded_s=round(self.current_degraded_s(), 3),
+                          map_restarts=self.map_restarts)
+
+    def current_degraded_s(self) -> float:
+        spell = time.monotonic() - self.degraded_since if self.degraded_since is not None else 0.0
+        return self.degraded_s + spell
+
+
+class GoalConflict(Exception):
+    def __init__(self, running: GoalRecord):
+        super().__init__(f"robot {running.robot} runs goal {running.goal_id} ({running.state.value}); "
+                         f"pass replace=true to replace it")
+        self.running = running
+
+
+class Planner:
+    """The service's state and bus side: goal records, per-robot publishers, the step worker."""
+
+    def __init__(self, settings: Settings, bus: Bus):
+        self.settings = settings
+        self.bus = bus
+        self.cfg = settings.episode_config()
+        self.goals: OrderedDict[str, GoalRecord] = OrderedDict()
+        self.active: dict[str, GoalRecord] = {}          # robot -> running goal
+        self.lock = threading.RLock()
+        self._pubs: dict[tuple[str, str], Publisher] = {}
+        self.counts: dict[str, int] = {"map_states": 0, "actions": 0, "dropped_no_goal": 0,
+                                       "dropped_other_episode": 0, "dropped_late": 0, "vqa": 0,
+                                       "vqa_failed": 0, "results": 0, "dropped_degraded": 0,
+                                       "degraded_spells": 0, "map_restarts": 0}
+        self.liveness = ServiceLiveness(settings.required_services, settings.liveness_per_robot)
+        self.alive = bus.watch_alive(all_alive())
+        self.states = bus.subscribe(all_robots("map/state"), MapState, maxsize=256)
+        self.results = bus.subscribe(all_robots("sim/episode"), EpisodeResult, maxsize=64)
+        self.worker = Worker("planner-steps", self._work_once)
+        self._last_republish = 0.0
+
+    # ---- publishers -------------------------------------------------------------------------------
+    def _pub(self, robot: str, kind: str) -> Publisher:
+        key = (robot, kind)
+        with self.lock:
+            pub = self._pubs.get(key)
+            if pub is None:
+                k = Keys(robot)
+                pub = self.bus.publisher({"goal": k.goal, "action": k.action, "status": k.status}[kind], reliable=True)
+                self._pubs[key] = pub
+            return pub
+
+    def publish_goal(self, rec: GoalRecord, active: bool = True, wait: bool = True) -> None:
+        if rec.parsed is None:
+            return
+        pub = self._pub(rec.robot, "goal")
+        if wait and not pub.matched:
+            pub.wait_matched(self.settings.goal_match_timeout_s)
+        msg = ActiveGoal(goal_id=rec.goal_id, episode_id=rec.episode_id or rec.goal_id, robot=rec.robot,
+                         parsed=goal_for_mode(rec.parsed, rec.options), options=rec.options, active=active)
+        pub.put(msg)
+        rec.published_s = time.monotonic()
+
+    def publish_status(self, rec: GoalRecord, step: int | None = None) -> None:
+        msg = EpisodeStatus(episode_id=rec.episode_id or rec.goal_id, step=step if step is not None else
+                            (rec.last_step or 0), robot=rec.robot, goal_id=rec.goal_id, state=rec.state,
+                            reason=rec.reason[:1000], candidate_id=rec.candidate.id if rec.candidate else None,
+                            rejections=rec.rejections[-50:], missing_services=list(rec.missing))
+        self._pub(rec.robot, "status").put(msg)
+
+    # ---- goals ------------------------------------------------------------------------------------
+    def create(self, req: GoalCreate, replace: bool, parse: Any) -> GoalRecord:
+        robot = req.robot or self.settings.robot
+        base = self.settings.default_options().model_dump()
+        if req.options is not None:
+            base.update({k: v for k, v in req.options.model_dump().items() if v is not None})
+        options = PlannerOptions(**base)
+        rec = GoalRecord(goal_id=uuid.uuid4().hex[:12], robot=robot, episode_id=req.episode_id, options=options,
+                         text=req.text or " ".join(t for t in (req.intrinsic_text, req.extrinsic_text) if t))
+        with self.lock:
+            cur = self.active.get(robot)
+            if cur is not None and cur.running:
+                if not (replace or req.replace):
+                    raise GoalConflict(cur)
+                self._end(cur, EpisodeState.CANCELLED, f"replaced by goal {rec.goal_id}")
+            self.active[robot] = rec
+            self.goals[rec.goal_id] = rec
+            while len(self.goals) > self.settings.max_history:
+                old_id, old = next(iter(self.goals.items()))
+                if old.running:
+                    break
+                self.goals.pop(old_id)
+        try:
+            parsed = req.parsed if req.parsed is not None else parse(req)
+        except Exception as exc:
+            with rec.lock:
+                self._end(rec, EpisodeState.FAILED, f"parsing failed: {exc}")
+            raise
+        with rec.lock:
+            if rec.state is not EpisodeState.PARSING:      # cancelled or replaced while parsing
+                return rec
+            rec.parsed = parsed
+            rec.runner = EpisodeRunner(parsed, options, self.cfg, label=f"{rec.robot}/{rec.episode_id or rec.goal_id}")
+            rec.state = EpisodeState.EXPLORING
+            rec.reason = "waiting for the first map state"
+            rec.updated_s = time.time()
+        self.publish_goal(rec)
+        self.publish_status(rec, 0)
+        return rec
+
+    def cancel(self, goal_id: str) -> GoalRecord | None:
+        rec = self.goals.get(goal_id)
+        if rec is None:
+            return None
+        with rec.lock:
+            if rec.running:
+                self._end(rec, EpisodeState.CANCELLED, "cancelled by request")
+        return rec
+
+    def _end(self, rec: GoalRecord, state: EpisodeState, reason: str) -> None:
+        if rec.degraded_since is not None:
+            rec.degraded_s += time.monotonic() - rec.degraded_since
+            rec.degraded_since = None
+        rec.missing, rec.held = [], None
+        rec.state, rec.reason, rec.updated_s = state, reason, time.time()
+        if rec.runner is not None:
+            rec.runner.finished = True
+        try:
+            self.publish_goal(rec, active=False, wait=False)
+            self.publish_status(rec)
+        except (BusError, CodecError) as exc:
+            log.warning("could not announce the end of goal %s: %s", rec.goal_id, exc)
+
+    # ---- VQA --------------------------------------------------------------------------------------
+    def _asker(self, rec: GoalRecord, episode_id: str):
+        keys = Keys(rec.robot)
+        parsed = rec.runner.goal if rec.runner else rec.parsed
+        values = {"color": parsed.intrinsic.color, "shape": parsed.intrinsic.shape} if parsed else {}
+
+        def ask(inst: InstanceSummary, view: View, q: AttributeQuestion) -> Verdict | None:
+            req = VQARequest(robot=rec.robot, episode_id=episode_id, step=view.step, kind=VQAKind.ATTRIBUTE,
+                             category=inst.category, question=q.q, atype=q.atype, value=q.value or values.get(q.atype.value),
+                             bbox_xyxy_px=list(view.bbox_xyxy_px) if view.bbox_xyxy_px else None)
+            self.counts["vqa"] += 1
+            try:
+                reply, _ = self.bus.query(keys.vqa, req, VQAReply, timeout_s=self.settings.vqa_timeout_s)
+            except (BusError, CodecError) as exc:
+                self.counts["vqa_failed"] += 1
+                VQA.labels("false").inc()
+                log.warning("VQA for %s #%d failed: %s", inst.category, inst.id, exc)
+                return None
+            if not reply.ok:
+                self.counts["vqa_failed"] += 1
+                VQA.labels("false").inc()
+                return None
+            VQA.labels("true").inc()
+            if reply.verdict is not None:
+                return reply.verdict
+            return verdict_of_score(reply.score_0_15) if reply.score_0_15 is not None else None
+
+        return ask
+
+    # ---- the step loop ----------------------------------------------------------------------------
+    def _work_once(self) -> None:
+        self._drain_results()
+        self._check_liveness()
+        got = self.states.get(timeout_s=0.05)
+        if got is None:
+            self._republish_idle()
+            return
+        self.handle_state(got.key, got.msg, got.arrays)
+
+    # ---- degraded mode ----------------------------------------------------------------------------
+    def _check_liveness(self) -> None:
+        """Pause running goals whose required services are lost; resume those whose services are back."""
+        self.liveness.update(self.alive.alive())
+        for rec in list(self.active.values()):
+            if not rec.running or rec.runner is None:
+                continue
+            held = None
+            with rec.lock:
+                if not rec.running:
+                    continue
+                missing = self.liveness.missing(rec.robot)
+                if missing:
+                    self._degrade(rec, missing)
+                elif rec.state is EpisodeState.DEGRADED:
+                    held = self._resume(rec)
+            if held is not None:
+                self.handle_state(*held, held=True)
+
+    def _degrade(self, rec: GoalRecord, missing: list[str]) -> None:
+        """Enter (or update) the degraded state; the caller holds ``rec.lock``."""
+        if rec.state is EpisodeState.DEGRADED and missing == rec.missing:
+            return
+        if rec.state is not EpisodeState.DEGRADED:
+            rec.resume_state = rec.state
+            rec.degraded_since = time.monotonic()
+            self.counts["degraded_spells"] += 1
+            log.warning("goal %s on %s degraded: %s lost", rec.goal_id, rec.robot, ", ".join(missing))
+        rec.lost.update(missing)
+        rec.missing = list(missing)
+        rec.state = EpisodeState.DEGRADED
+        rec.reason = f"degraded: waiting for {', '.join(missing)} (liveliness token lost); no action is sent"
+        rec.updated_s = time.time()
+        try:
+            self.publish_status(rec)
+        except (BusError, CodecError) as exc:
+            log.warning("could not announce degraded goal %s: %s", rec.goal_id, exc)
+
+    def _resume(self, rec: GoalRecord) -> tuple[str, MapState, dict] | None:
+        """Leave the degraded state; returns a held map state to act on now (None: wait for a fresh one).
+        The caller holds ``rec.lock``."""
+        spell = time.monotonic() - rec.degraded_since if rec.degraded_since is not None else 0.0
+        rec.degraded_s += spell
+        rec.degraded_since = None
+        back = sorted(rec.lost)
+        held, rec.held = rec.held, None
+        rec.state = rec.resume_state or EpisodeState.EXPLORING
+        note = ""
+        if "mapping" in rec.lost and rec.runner is not None and rec.parsed is not None:
+            # A restarted mapping service rebuilds its maps from the frames that arrive after it is back:
+            # instance ids, frontiers and rooms of the old map mean nothing on the new one, and a held map
+            # state is of the old map. Start the decision state afresh (a new initial look rebuilds the
+            # context around the robot), keeping the step count and the rejections for the record.
+            old = rec.runner
+            rec.earlier_rejections.extend(old.rejections())
+            fresh = EpisodeRunner(rec.parsed, rec.options, self.cfg, label=f"{rec.robot}/{rec.episode_id or rec.goal_id}")
+            fresh.last_step, fresh.steps = old.last_step, old.steps
+            fresh.vqa_calls, fresh.vqa_failures = old.vqa_calls, old.vqa_failures
+            rec.runner = fresh
+            rec.candidate = None
+            rec.map_restarts += 1
+            self.counts["map_restarts"] += 1
+            rec.state = EpisodeState.EXPLORING
+            held = None
+            note = "; mapping restarted with an empty map: new initial look"
+        # Perception and mapping key their work on the goal, and a restarted process has lost it.
+        rec.needs_goal = bool(rec.lost & {"perception", "mapping"})
+        rec.lost.clear()
+        rec.missing = []
+        rec.reason = f"resumed: {', '.join(back)} back after {spell:.1f} s{note}"
+        rec.updated_s = time.time()
+        log.warning("goal %s on %s resumed: %s back after %.1f s%s", rec.goal_id, rec.robot, ", ".join(back),
+                    spell, note)
+        try:
+            if rec.needs_goal:
+                self.publish_goal(rec, wait=False)
+            self.publish_status(rec)
+        except (BusError, CodecError) as exc:
+            log.warning("could not announce resumed goal %s: %s", rec.goal_id, exc)
+        return held
+
+    def handle_state(self, key: str, state: MapState, arrays: dict, held: bool = False) -> Action | None:
+        """Decide and publish the action for one map state (``held``: a state kept back while degraded)."""
+        if not held:
+            self.counts["map_states"] += 1
+        try:
+            robot = robot_of(key)
+        except ValueError:
+            DROPPED.labels("bad_key").inc()
+            return None
+        rec = self.active.get(robot)
+        if rec is None or not rec.running or rec.runner is None:
+            self.counts["dropped_no_goal"] += 1
+            DROPPED.labels("no_goal").inc()
+            return None
+        with rec.lock:
+            if rec.episode_id is None:
+                rec.episode_id = state.episode_id       # adopt the robot's episode
+            if state.episode_id != rec.episode_id:
+                self.counts["dropped_other_episode"] += 1
+                DROPPED.labels("other_episode").inc()
+                return None
+            runner = rec.runner
+            if state.step <= runner.last_step or not rec.running:
+                self.counts["dropped_late"] += 1
+                DROPPED.labels("late").inc()
+                return None
+            self.liveness.update(self.alive.alive())
+            missing = self.liveness.missing(robot)
+            if missing or rec.state is EpisodeState.DEGRADED:
+                # No action on a map whose producers are gone; the newest state is kept for the resume.
+                if missing:
+                    self._degrade(rec, missing)
+                rec.held = (key, state, arrays)
+                self.counts["dropped_degraded"] += 1
+                DROPPED.labels("degraded").inc()
+                return None
+            if not held:
+                rec.needs_goal = False
+            t0 = time.perf_counter()
+            dec = runner.decide(state, arrays, self._asker(rec, state.episode_id))
+            DECIDE_S.observe(time.perf_counter() - t0)
+            rec.steps = runner.steps
+            rec.last_step = state.step
+            rec.state, rec.reason = dec.state, dec.reason
+            rec.candidate = next((i for i in state.instances if i.id == dec.candidate_id), None)
+            rec.rejections = rec.earlier_rejections + runner.rejections()
+            rec.updated_s = time.time()
+            action = Action(episode_id=state.episode_id, step=state.step, robot=robot, action=dec.action,
+                            goal_id=rec.goal_id)
+            self._pub(robot, "action").put(action)
+            self.counts["actions"] += 1
+            STEPS.labels(dec.action.value).inc()
+            if dec.action is ActionType.STOP:
+                # The goal ends here for the planner; a simulator's result may refine the state later.
+                self._end(rec, dec.state if dec.state in TERMINAL else EpisodeState.STOPPED, dec.reason)
+            else:
+                self.publish_status(rec, state.step)
+            return action
+
+    def _drain_results(self) -> None:
+        while True:
+            got = self.results.get_nowait()
+            if got is None:
+                return
+            self.counts["results"] += 1
+            res = got.msg
+            rec = self.active.get(res.robot)
+            if rec is None or rec.episode_id != res.episode_id:
+                continue
+            with rec.lock:
+                rec.result = res
+                if rec.running or rec.state is EpisodeState.STOPPED:
+                    state = EpisodeState.SUCCEEDED if res.success else EpisodeState.FAILED
+                    why = f"episode ended: {res.outcome.value} after {res.steps} steps"
+                    if rec.state is EpisodeState.STOPPED and not res.success:
+                        why = f"stopped: {res.outcome.value} ({rec.reason})"
+                    elif rec.reason and not res.success:    # keep why it ended (exhausted, ...)
+                        why += f" ({rec.reason})"
+                    self._end(rec, state, why)
+
+    def _republish_idle(self) -> None:
+        """A goal whose robot has sent no map state yet is re-announced (a late subscriber would
+        otherwise never learn it: Zenoh keeps no last value)."""
+        now = time.monotonic()
+        if now - self._last_republish < 0.5:
+            return
+        self._last_republish = now
+        for rec in list(self.active.values()):
+            if rec.running and rec.runner is not None and (rec.runner.last_step < 0 or rec.needs_goal) and \
+                    rec.state is not EpisodeState.DEGRADED and now - rec.published_s >= self.settings.goal_republish_s:
+                try:
+                    self.publish_goal(rec, wait=False)
+                except (BusError, CodecError) as exc:
+                    log.warning("re-publishing goal %s failed: %s", rec.goal_id, exc)
+
+    def status(self) -> dict[str, Any]:
+        robots = {}
+        for robot, rec in list(self.active.items()):
+            robots[robot] = {"goal_id": rec.goal_id, "episode_id": rec.episode_id, "state": rec.state.value,
+                             "reason": rec.reason, "steps": rec.steps, "last_step": rec.last_step,
+                             "mode": rec.options.mode, "missing_services": list(rec.missing),
+                             "degraded_s": round(rec.current_degraded_s(), 3), "map_restarts": rec.map_restarts}
+        services = self.liveness.snapshot()
+        lost = [s for s, v in services.items() if v == "lost"]
+        return {"service": SERVICE, "robots": robots, "counts": dict(self.counts),
+                "malformed_map_states": self.states.counts.rejected, "goals_kept": len(self.goals),
+                "services": services, "missing_services": lost,
+                "degraded": sorted(r for r, rec in self.active.items() if rec.state is EpisodeState.DEGRADED)}
+
+
+# --------------------------------------------------------------------------------------------------
+# App
+
+
+def http_parser(settings: Settings, client: httpx.Client | None = None):
+    """``parse(GoalCreate) -> ParsedGoal`` over the parser's ``POST /parse``."""
+    own = client or httpx.Client(base_url=settings.parser_url, timeout=settings.parser_timeout_s)
+
+    def parse(req: GoalCreate) -> ParsedGoal:
+        body = {k: v for k, v in {"text": req.text, "target": req.target, "intrinsic_text": req.intrinsic_text,
+                                  "extrinsic_text": req.extrinsic_text}.items() if v is not None}
+        headers = {"Authorization": f"Bearer {settings.api_token}"} if settings.api_token else {}
+        try:
+            r = own.post("/parse", json=body, headers=headers)
+        except httpx.HTTPError as exc:
+            raise ParserUnavailable(f"parser unreachable at {settings.parser_url}: {type(exc).__name__}") from None
+        if r.status_code == 422 or r.status_code == 400:
+            try:
+                detail = r.json().get("detail", r.text)
+            except ValueError:
+                detail = r.text
+            raise ParserRejected(str(detail)[:500])
+        if r.status_code != 200:
+            raise ParserUnavailable(f"parser answered {r.status_code}: {r.text[:200]}")
+        try:
+            return ParsedGoal.model_validate(r.json())
+        except ValueError as exc:
+            raise ParserUnavailable(f"parser reply is not a ParsedGoal: {str(exc)[:200]}") from None
+
+    return parse
+
+
+class ParserUnavailable(RuntimeError):
+    pass
+
+
+class ParserRejected(ValueError):
+    pass
+
+
+def build_app(settings: Settings | None = None, bus_settings: BusSettings | None = None,
+              parser_client: httpx.Client | None = None) -> FastAPI:
+    settings = settings or Settings()
+    state = ServiceState(SERVICE)
+    parse = http_parser(settings, parser_client)
+    holder: dict[str, Planner] = {}
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        bus = open_service_bus(state, SERVICE, settings.robot, bus_settings)
+        planner = Planner(settings, bus)
+        holder["p"] = planner
+        app.state.bus = bus
+        app.state.planner = planner
+        state.details["parser_url"] = lambda: settings.parser_url
+        state.details["robots"] = lambda: ",".join(sorted(planner.active)) or "none"
+        state.details["worker_errors"] = lambda: str(planner.worker.errors)
+        state.details["services"] = lambda: ",".join(f"{k}={v}" for k, v in planner.liveness.snapshot().items())
+        planner.worker.start()
+        hub = None
+        if settings.viewer:
+            # The live viewer (``GET /``, ``WS /ws``) needs the bus, so its routes join the app here.
+            from services.planner.viewer import ViewerHub, viewer_router
+
+            hub = ViewerHub(bus, max_hz=settings.viewer_hz).start()
+            app.include_router(viewer_router(hub, settings.robot))
+        try:
+            yield
+        finally:
+            if hub is not None:
+                hub.stop()
+            planner.worker.stop()
+            bus.close()
+
+    app = create_app(settings, state, lifespan)
+
+    def planner() -> Planner:
+        return holder["p"]
+
+    @app.post("/goals", status_code=201, response_model=GoalPublic, tags=["goals"],
+              dependencies=[Depends(require_token)])
+    def post_goal(req: GoalCreate, replace: bool = Query(default=False)) -> Any:
+        try:
+            rec = planner().create(req, replace, parse)
+        except GoalConflict as exc:
+            return JSONResponse({"detail": str(exc), "fields": ["replace"], "running_goal_id": exc.running.goal_id},
+                                status_code=409)
+        except ParserRejected as exc:
+            return JSONResponse({"detail": f"parser: {exc}", "fields": ["text"]}, status_code=422)
+        except ParserUnavailable as exc:
+            return JSONResponse({"detail": str(exc)}, status_code=502)
+        except (BusError, CodecError) as exc:
+            return JSONResponse({"detail": f"bus: {exc}"}, status_code=503)
+        return JSONResponse(rec.public().model_dump(mode="json"), status_code=201)
+
+    @app.get("/goals/{goal_id}", response_model=GoalPublic, tags=["goals"])
+    def get_goal(goal_id: str) -> Any:
+        rec = planner().goals.get(goal_id)
+        if rec is None:
+            return JSONResponse({"detail": f"goal_id: no goal {goal_id!r}", "fields": ["goal_id"]}, status_code=404)
+        return JSONResponse(rec.public().model_dump(mode="json"))
+
+    @app.delete("/goals/{goal_id}", response_model=GoalPublic, tags=["goals"], dependencies=[Depends(require_token)])
+    def delete_goal(goal_id: str) -> Any:
+        rec = planner().cancel(goal_id)
+        if rec is None:
+            return JSONResponse({"detail": f"goal_id: no goal {goal_id!r}", "fields": ["goal_id"]}, status_code=404)
+        return JSONResponse(rec.public().model_dump(mode="json"))
+
+    @app.get("/status", tags=["goals"])
+    def get_status() -> Any:
+        return planner().status()
+
+    return app
+
+
+def main(settings: Settings | None = None) -> None:
+    settings = settings or Settings()
+    configure_logging(settings.log_level)
+    serve(build_app(settings), settings)

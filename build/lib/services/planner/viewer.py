@@ -1,0 +1,288 @@
+"""The live viewer: what the browser page at ``/`` shows, streamed over a WebSocket.
+
+:class:`ViewerHub` listens to the bus (map state, frames, detections, goal, status of every robot) and
+keeps, per robot, the latest picture of the episode: map layers as small PNGs (value, explored/obstacle,
+walls, rooms) in the map-state crop, the trajectory, instances and frontiers in metres, the latest RGB
+frame as a JPEG with its detections drawn, the goal text and the planner's state and reasons. Rendering
+is throttled per robot (``max_hz``) so a viewer never slows the loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+from fastapi.responses import HTMLResponse, JSONResponse
+
+from services.common.bus import Bus
+from services.common.keys import all_robots, robot_of
+from services.common.messages import ActiveGoal, Detections, EpisodeStatus, Frame, MapState
+from services.common.runtime import Worker
+
+log = logging.getLogger(__name__)
+PAGE = Path(__file__).with_name("static") / "viewer.html"
+
+# Room tints (BGR) cycled by room id.
+_ROOM_COLOURS = np.array([(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
+                          (75, 86, 140), (194, 119, 227), (127, 127, 127), (34, 189, 188), (207, 190, 23)],
+                         np.uint8)
+
+
+def _png_b64(img: np.ndarray) -> str:
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    return base64.b64encode(buf.tobytes()).decode() if ok else ""
+
+
+def _jpeg_b64(img_bgr: np.ndarray, quality: int = 70) -> str:
+    ok, buf = cv2.imencode(".jpg", img_bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return base64.b64encode(buf.tobytes()).decode() if ok else ""
+
+
+def render_layers(arrays: dict[str, np.ndarray]) -> dict[str, str]:
+    """Map-state arrays to RGBA PNG layers (base64), rows flipped so north (+y) is up on screen."""
+    out: dict[str, str] = {}
+    nav = arrays.get("navigable")
+    if nav is None:
+        return out
+    h, w = nav.shape
+    explored = arrays.get("explored", nav).astype(bool)
+    base = np.zeros((h, w, 4), np.uint8)
+    base[..., :3] = 45
+    base[..., 3] = 255
+    base[explored] = (215, 215, 215, 255)
+    base[explored & ~nav.astype(bool)] = (90, 110, 140, 255)  # explored but not navigable: obstacles
+    out["explored"] = _png_b64(base[::-1])
+    value = arrays.get("value")
+    if value is not None:
+        v = np.nan_to_num(value.astype(np.float32), nan=0.0)
+        lo, hi = float(v[explored].min()) if explored.any() else 0.0, float(v.max())
+        scaled = np.clip((v - lo) / max(hi - lo, 1e-6) * 255, 0, 255).astype(np.uint8)
+        rgba = cv2.cvtColor(cv2.applyColorMap(scaled, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2BGRA)
+        rgba[..., 3] = np.where(explored & (v > lo), 200, 0).astype(np.uint8)
+        out["value"] = _png_b64(rgba[::-1])
+    rooms = arrays.get("rooms")
+    if rooms is not None:
+        rgba = np.zeros((h, w, 4), np.uint8)
+        has = rooms >= 0
+        rgba[has, :3] = _ROOM_COLOURS[rooms[has] % len(_ROOM_COLOURS)]
+        rgba[has, 3] = 110
+        out["rooms"] = _png_b64(rgba[::-1])
+    walls = arrays.get("walls")
+    if walls is not None:
+        rgba = np.zeros((h, w, 4), np.uint8)
+        rgba[walls.astype(bool)] = (20, 20, 20, 255)
+        out["walls"] = _png_b64(rgba[::-1])
+    return out
+
+
+def draw_detections(rgb: np.ndarray, dets: Detections | None) -> np.ndarray:
+    """BGR image with each detection's box and label (green confirmed, orange not)."""
+    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    if dets is None:
+        return img
+    for d in dets.detections:
+        x0, y0, x1, y1 = (int(round(v)) for v in d.bbox_xyxy_px)
+        colour = (60, 200, 60) if d.confirmed else (0, 150, 255)
+        cv2.rectangle(img, (x0, y0), (x1, y1), colour, 2)
+        cv2.putText(img, f"{d.label} {d.score:.2f}", (x0 + 2, max(12, y0 - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    colour, 1, cv2.LINE_AA)
+    return img
+
+
+@dataclass
+class RobotView:
+    robot: str
+    episode_id: str = ""
+    version: int = 0
+    step: int = -1
+    goal: dict[str, Any] = field(default_factory=dict)
+    status: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, Any] = field(default_factory=dict)
+    pose: dict[str, float] = field(default_factory=dict)
+    trajectory: list[tuple[float, float]] = field(default_factory=list)
+    instances: list[dict[str, Any]] = field(default_factory=list)
+    frontiers: list[dict[str, Any]] = field(default_factory=list)
+    layers: dict[str, str] = field(default_factory=dict)
+    rgb_jpeg: str = ""
+    rgb_step: int = -1
+    last_render_s: float = 0.0
+    last_rgb_s: float = 0.0
+
+    def public(self) -> dict[str, Any]:
+        return {"robot": self.robot, "episode_id": self.episode_id, "version": self.version, "step": self.step,
+                "goal": self.goal, "status": self.status, "grid": self.grid, "pose": self.pose,
+                "trajectory": self.trajectory, "instances": self.instances, "frontiers": self.frontiers,
+                "layers": self.layers, "rgb_jpeg": self.rgb_jpeg, "rgb_step": self.rgb_step}
+
+
+class ViewerHub:
+    """Per-robot live state for the viewer, fed from the bus by one worker thread."""
+
+    def __init__(self, bus: Bus, max_hz: float = 4.0, trajectory_len: int = 5000):
+        self.max_hz = max_hz
+        self.trajectory_len = trajectory_len
+        self._views: dict[str, RobotView] = {}
+        self._lock = threading.Lock()
+        self._dets: dict[str, Detections] = {}
+        self._state = bus.subscribe(all_robots("map/state"), MapState, maxsize=8, drop_oldest=True)
+        self._frames = bus.subscribe(all_robots("frames"), Frame, maxsize=2, drop_oldest=True)
+        self._detections = bus.subscribe(all_robots("perception/detections"), Detections, maxsize=4,
+                                         drop_oldest=True)
+        self._goals = bus.subscribe(all_robots("goal"), ActiveGoal, maxsize=16)
+        self._status = bus.subscribe(all_robots("status"), EpisodeStatus, maxsize=64, drop_oldest=True)
+        self._worker = Worker("viewer-hub", self._pump)
+        # Browsers connected now: without any, frames are not decoded and layers not rendered (the
+        # trajectory, instances and state are still tracked so a late viewer sees the whole episode).
+        self.watchers = 0
+
+    def start(self) -> "ViewerHub":
+        self._worker.start()
+        return self
+
+    def stop(self) -> None:
+        self._worker.stop()
+
+    def _view(self, robot: str, episode_id: str | None = None) -> RobotView:
+        v = self._views.get(robot)
+        if v is None:
+            v = self._views[robot] = RobotView(robot)
+        if episode_id and episode_id != v.episode_id:
+            fresh = RobotView(robot, episode_id=episode_id, version=v.version + 1, goal=v.goal)
+            if v.goal.get("episode_id") != episode_id:
+                fresh.goal = {}
+            v = self._views[robot] = fresh
+        return v
+
+    def _pump(self) -> None:
+        busy = False
+        for got in iter(lambda: self._goals.get_nowait(), None):
+            busy = True
+            g = got.msg
+            with self._lock:
+                v = self._view(g.robot, g.episode_id)
+                v.goal = {"goal_id": g.goal_id, "episode_id": g.episode_id, "text": g.parsed.caption,
+                          "target": g.parsed.target, "relations": [r.model_dump(mode="json") for r in g.parsed.relations],
+                          "options": g.options.model_dump(mode="json"), "active": g.active}
+                v.version += 1
+        for got in iter(lambda: self._status.get_nowait(), None):
+            busy = True
+            s = got.msg
+            with self._lock:
+                v = self._view(s.robot, s.episode_id)
+                v.status = s.model_dump(mode="json", include={"state", "reason", "candidate_id", "rejections",
+                                                              "missing_services", "step", "goal_id"})
+                v.version += 1
+        for got in iter(lambda: self._detections.get_nowait(), None):
+            self._dets[robot_of(got.key)] = got.msg
+        latest_state = self._state.latest_per_key()
+        for key, got in latest_state.items():
+            busy = True
+            self._on_state(robot_of(key), got.msg, got.arrays)
+        if self.watchers == 0:
+            busy = self._frames.discard() > 0 or busy
+        else:
+            for key, got in self._frames.latest_per_key().items():
+                busy = True
+                self._on_frame(robot_of(key), got.msg, got.arrays)
+        if not busy:
+            time.sleep(0.02)
+
+    def _on_state(self, robot: str, ms: MapState, arrays: dict[str, np.ndarray]) -> None:
+        now = time.monotonic()
+        with self._lock:
+            v = self._view(robot, ms.episode_id)
+            v.step = ms.step
+            v.pose = ms.pose.model_dump()
+            point = (round(ms.pose.x_m, 3), round(ms.pose.y_m, 3))
+            if not v.trajectory or v.trajectory[-1] != point:
+                v.trajectory.append(point)
+                del v.trajectory[:-self.trajectory_len]
+            v.instances = [{"id": i.id, "category": i.category, "x": i.center_m[0], "y": i.center_m[1],
+                            "z": i.center_m[2], "room": i.room_id, "views": i.n_views} for i in ms.instances]
+            v.frontiers = [{"x": f.x_m, "y": f.y_m, "value": f.value, "size": f.size_cells} for f in ms.frontiers]
+            due = self.watchers > 0 and now - v.last_render_s >= 1.0 / self.max_hz
+            if due:
+                v.grid = ms.grid.model_dump()
+                v.last_render_s = now
+            v.version += 1
+        if due:
+            layers = render_layers(arrays)  # outside the lock: PNG encoding is the slow part
+            with self._lock:
+                self._view(robot).layers = layers
+
+    def _on_frame(self, robot: str, frame: Frame, arrays: dict[str, np.ndarray]) -> None:
+        now = time.monotonic()
+        with self._lock:
+            v = self._view(robot, frame.episode_id)
+            if now - v.last_rgb_s < 1.0 / self.max_hz:
+                return
+            v.last_rgb_s = now
+        dets = self._dets.get(robot)
+        if dets is not None and (dets.episode_id != frame.episode_id or dets.step != frame.step):
+            dets = None
+        jpeg = _jpeg_b64(draw_detections(arrays["rgb"], dets))
+        with self._lock:
+            v = self._view(robot)
+            v.rgb_jpeg, v.rgb_step = jpeg, frame.step
+            v.version += 1
+
+    def robots(self) -> list[str]:
+        with self._lock:
+            return sorted(self._views)
+
+    def snapshot(self, robot: str) -> dict[str, Any] | None:
+        with self._lock:
+            v = self._views.get(robot)
+            return None if v is None else v.public()
+
+    def version(self, robot: str) -> int:
+        with self._lock:
+            v = self._views.get(robot)
+            return -1 if v is None else v.version
+
+
+def viewer_router(hub: ViewerHub, default_robot: str) -> APIRouter:
+    """``GET /`` (the page), ``GET /viewer/robots``, ``WS /ws?robot=...`` (JSON snapshots on change)."""
+    router = APIRouter()
+
+    @router.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def page() -> HTMLResponse:
+        return HTMLResponse(PAGE.read_text())
+
+    @router.get("/viewer/robots", tags=["viewer"])
+    def robots() -> JSONResponse:
+        return JSONResponse({"robots": hub.robots(), "default": default_robot})
+
+    @router.websocket("/ws")
+    async def stream(ws: WebSocket, robot: str = Query(default=default_robot, max_length=64)) -> None:
+        await ws.accept()
+        sent = -2
+        hub.watchers += 1
+        try:
+            await ws.send_text(json.dumps({"type": "hello", "robot": robot, "robots": hub.robots()}))
+            while True:
+                version = hub.version(robot)
+                if version != sent:
+                    snap = hub.snapshot(robot)
+                    if snap is not None:
+                        await ws.send_text(json.dumps({"type": "snapshot", **snap}))
+                    sent = version
+                await asyncio.sleep(1.0 / hub.max_hz)
+        except (WebSocketDisconnect, RuntimeError):
+            return
+        finally:
+            hub.watchers -= 1
+
+    return router
+
+

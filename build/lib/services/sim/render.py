@@ -1,0 +1,137 @@
+"""RGB, depth and instance-id images of a scene's mesh for the agent's camera.
+
+One :class:`Renderer` per scene. It picks a backend (:mod:`services.sim.renderers`) that finds, per
+pixel, the triangle seen and its depth: ``raster`` (OpenGL through EGL; Mesa's llvmpipe on a machine
+without a GPU) when it starts, else ``raycast`` (open3d), the reference. Colours, ids and the depth
+sensor's range are applied by :mod:`services.sim.shading`, the same for both, so the backends differ
+only in which triangle an edge pixel gets (``tests/unit/sim/test_render_backends.py`` bounds it).
+
+The choice is the ``backend`` argument or, when it is None, ``CNAV_SIM_RENDERER`` (auto | raster |
+raycast). A process logs once which backend runs and, on a fallback, why the raster one could not
+start.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.common.geometry import Intrinsics, camera_pose
+from services.sim.mesh import TriMesh
+from services.sim.renderers.base import HitRenderer, RendererUnavailable
+from services.sim.settings import RendererChoice, renderer_from_env
+from services.sim.shading import FlatShading, gate_depth
+
+log = logging.getLogger(__name__)
+_announced: set[str] = set()  # lines this process has already logged at INFO or WARNING
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Pinhole camera: size in pixels, horizontal FOV, mounting height and the depth sensor's range."""
+
+    width_px: int = 640
+    height_px: int = 480
+    hfov_deg: float = 79.0
+    height_m: float = 0.88
+    depth_min_m: float = 0.5
+    depth_max_m: float = 5.0
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return Intrinsics.from_hfov(self.width_px, self.height_px, self.hfov_deg)
+
+
+@dataclass
+class RenderedFrame:
+    """``rgb`` (H, W, 3) uint8; ``depth_m`` (H, W) float32 metres, 0 outside the sensor range;
+    ``instance_ids`` (H, W) int32 (0 = walls, floor, ceiling); ``T_world_cam`` 4x4."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    instance_ids: np.ndarray
+    T_world_cam: np.ndarray
+
+
+def _announce(level: int, line: str) -> None:
+    """Log ``line`` at ``level`` the first time, at DEBUG afterwards (one renderer per scene: the same
+    line would otherwise repeat for every scene loaded)."""
+    log.log(level if line not in _announced else logging.DEBUG, line)
+    _announced.add(line)
+
+
+def open_backend(mesh: TriMesh, camera: CameraSpec, threads: int = 0,
+                 choice: RendererChoice | None = None) -> HitRenderer:
+    """The backend ``choice`` names (None: ``CNAV_SIM_RENDERER``). ``auto`` falls back to ray casting,
+    with a warning, when the rasteriser cannot start; ``raster`` raises :class:`RendererUnavailable`."""
+    choice = choice or renderer_from_env()
+    intr = camera.intrinsics
+    reason = "CNAV_SIM_RENDERER=raycast"
+    if choice in ("auto", "raster"):
+        try:
+            from services.sim.renderers.raster import RasterHits
+
+            backend = RasterHits(mesh, intr)
+            _announce(logging.INFO, f"sim renderer: raster ({backend.description})")
+            return backend
+        except (ImportError, RendererUnavailable) as e:
+            if choice == "raster":
+                raise RendererUnavailable(f"CNAV_SIM_RENDERER=raster, but {e}") from e
+            reason = f"the raster renderer could not start: {e}"
+    from services.sim.renderers.raycast import RaycastHits
+
+    backend = RaycastHits(mesh, intr, threads)
+    _announce(logging.WARNING if choice == "auto" else logging.INFO,
+              f"sim renderer: raycast ({backend.description}), because {reason}")
+    return backend
+
+
+class Renderer:
+    """Renders one scene's mesh for a camera; thread-safe (one frame at a time)."""
+
+    def __init__(self, mesh: TriMesh, camera: CameraSpec | None = None, threads: int = 0,
+                 backend: RendererChoice | HitRenderer | None = None):
+        """``threads``: ray-casting set-up threads (0 = all cores); ``backend``: auto | raster | raycast,
+        None = ``CNAV_SIM_RENDERER``, or a backend built for this mesh and camera (benchmarks)."""
+        self.camera = camera or CameraSpec()
+        self._lock = threading.Lock()
+        if backend is None or isinstance(backend, str):
+            backend = open_backend(mesh, self.camera, threads, backend)
+        self._backend: HitRenderer = backend
+        self._shading = FlatShading(mesh)
+        self.frames = 0
+
+    @property
+    def backend(self) -> str:
+        """The backend in use: ``raster`` or ``raycast``."""
+        return self._backend.name
+
+    @property
+    def description(self) -> str:
+        """What runs the backend (library, platform, driver)."""
+        return self._backend.description
+
+    def render(self, x_m: float, y_m: float, yaw_rad: float, pitch_rad: float = 0.0) -> RenderedFrame:
+        """The view of an agent at (x_m, y_m) facing ``yaw_rad``."""
+        cam = self.camera
+        T = camera_pose(x_m, y_m, yaw_rad, cam.height_m, pitch_rad)
+        with self._lock:
+            hit, z_m = self._backend.hits(T)
+            # Both come from buffers the next call reuses: derive the frame's arrays inside the lock.
+            rgb, ids = self._shading.images(hit, T[:3, 3])
+            depth = gate_depth(z_m, cam.depth_min_m, cam.depth_max_m)
+            self.frames += 1
+        return RenderedFrame(rgb, depth, ids, T)
+
+    def close(self) -> None:
+        """Free the backend's resources (GL context); rendering afterwards is an error."""
+        with self._lock:
+            self._backend.close()
+
+
+def fov_rad(camera: CameraSpec) -> float:
+    return math.radians(camera.hfov_deg)

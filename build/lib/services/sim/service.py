@@ -1,0 +1,444 @@
+"""Wiring of the sim service: Zenoh keys and HTTP routes (domain code lives in sibling modules).
+
+Bus (docs/step-loop.md): subscribes ``cnav/*/action`` (one process serves every robot); per robot it
+publishes ``Frame`` on ``cnav/{robot}/frames`` (arrays ``rgb`` uint8, ``depth`` uint16 mm), ``SimTruth``
+on ``cnav/{robot}/sim/truth`` (array ``instance_ids`` int32 and the visible objects) and
+``EpisodeResult`` on ``cnav/{robot}/sim/episode`` (reliable).
+
+HTTP: ``GET /episodes``, ``GET /episodes/{id}``, ``POST /episodes/{id}/start`` (body ``{"robot": ...}``,
+returns the goal text), ``POST /episodes/{id}/frame?robot=`` (publish the current frame again, for a
+runner that subscribed late), ``GET /episodes/{id}/result?robot=``, ``GET /robots``;
+``POST /episodes/generate`` (``{split, n, seed, name?, success_radius_m?, max_steps?}``: add a generated
+split to the running simulator, so one simulator serves several splits, or one split under other success
+rules) and ``GET /episodes/{id}/trajectory?robot=`` (the walked x, y points of a robot's episode).
+
+With ``CNAV_SIM_EPISODES_DIR`` set, every generated set is stored there before the route answers 200
+(:mod:`services.sim.store`) and loaded back at start-up, so a restarted simulator can still start the
+episodes of a generated split (a runner re-runs the one a crash interrupted).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import Depends, FastAPI, HTTPException, Query
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.common.bus import Bus, BusSettings, Publisher
+from services.common.codec import depth_to_wire
+from services.common.http import ServiceState, create_app, require_token, serve
+from services.common.keys import Keys, all_robots, robot_of, validate_robot
+from services.common.messages import Action, CameraInfo, EpisodeResult, Frame, Pose2D, SimTruth, TruthObject
+from services.common.runtime import Worker, configure_logging, open_service_bus
+from services.sim.episodes import SPLITS, Episode, EpisodeFileError, generate
+from services.sim.formats import load
+from services.sim.render import CameraSpec
+from services.sim.settings import Settings
+from services.sim.simulator import EpisodeNotRunnable, RobotSession, Simulator
+from services.sim.store import EpisodeStore
+
+SERVICE = "sim"
+log = logging.getLogger("contextnav.sim")
+
+
+class StartRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    robot: str | None = Field(default=None, description="Robot namespace; default: the service's CNAV_ROBOT")
+
+
+class StartReply(BaseModel):
+    episode_id: str
+    robot: str
+    text: str
+    target: str
+    intrinsic_text: str
+    extrinsic_text: str
+    split: str
+    max_steps: int
+    success_radius_m: float
+    step: int = 0
+
+
+class EpisodeSummary(BaseModel):
+    episode_id: str
+    split: str
+    scene_id: str
+    target: str
+    runnable: bool
+
+
+class EpisodeList(BaseModel):
+    total: int
+    episodes: list[EpisodeSummary]
+
+
+class EpisodeTruthReply(BaseModel):
+    """``GET /episodes/{id}/truth``: the episode's true target and distractors and how much of the target
+    the camera showed. For scoring and failure attribution by the benchmark operator only; no service
+    of the agent reads it."""
+
+    episode_id: str
+    robot: str
+    done: bool
+    step: int
+    target: TruthObject
+    distractors: list[TruthObject]
+    target_seen_steps: int = Field(description="Frames in which the target covered >= 0.1% of the pixels")
+    target_first_seen_step: int = Field(description="First such frame's step; -1 if never")
+    target_max_px: int = Field(description="Most target pixels in any one frame")
+    image_px: int
+    final_xy_m: list[float]
+
+
+class FrameReply(BaseModel):
+    episode_id: str
+    robot: str
+    step: int
+    done: bool
+
+
+class GenerateRequest(BaseModel):
+    """Body of ``POST /episodes/generate``: ``n`` seeded episodes of ``split`` added to the simulator."""
+
+    model_config = ConfigDict(extra="forbid")
+    split: str = Field(description="One of the generator's splits (coin-seen, coin-seen-synonyms, coin-unseen, "
+                                   "instancenav)")
+    n: int = Field(ge=1, le=10_000)
+    seed: int = Field(default=0, ge=0)
+    name: str | None = Field(default=None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
+                             description="Split label and episode-id prefix of the added set (default: split); "
+                                         "e.g. 'instancenav-strict' for the same episodes under other rules")
+    success_radius_m: float | None = Field(default=None, gt=0, le=10, description="Override the split's radius")
+    max_steps: int | None = Field(default=None, ge=1, le=100_000, description="Override the split's step limit")
+
+
+class GenerateReply(BaseModel):
+    split: str
+    added: int
+    existing: int
+    success_radius_m: float
+    max_steps: int
+    episode_ids: list[str]
+
+
+class TrajectoryReply(BaseModel):
+    episode_id: str
+    robot: str
+    done: bool
+    points_xy_m: list[list[float]] = Field(description="Agent positions (x, y), m: the start, then after every move")
+
+
+def generated_set(req: GenerateRequest) -> list[Episode]:
+    """The episodes a generate request describes (deterministic; ValueError for an unknown split)."""
+    eps = generate(req.split, req.n, req.seed).episodes
+    name = req.name or req.split
+    out = []
+    for k, e in enumerate(eps):
+        upd: dict[str, Any] = {"split": name, "episode_id": e.episode_id if name == req.split else f"{name}-{k:05d}"}
+        if req.success_radius_m is not None:
+            upd["success_radius_m"] = req.success_radius_m
+        if req.max_steps is not None:
+            upd["max_steps"] = req.max_steps
+        out.append(e.model_copy(update=upd))
+    return out
+
+
+class RobotState(BaseModel):
+    robot: str
+    episode_id: str
+    step: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    path_length_m: float
+    collisions: int
+    done: bool
+
+
+def load_episodes(settings: Settings) -> list[Episode]:
+    """From ``settings.episodes`` if set, else generated (split, n, seed)."""
+    if settings.episodes:
+        return load(settings.episodes).episodes
+    if settings.split not in SPLITS:
+        raise ValueError(f"CNAV_SIM_SPLIT {settings.split!r} is not one of {', '.join(SPLITS)}")
+    return generate(settings.split, settings.n, settings.seed).episodes
+
+
+def camera_of(settings: Settings) -> CameraSpec:
+    return CameraSpec(settings.width_px, settings.height_px, settings.hfov_deg, settings.camera_height_m,
+                      settings.depth_min_m, settings.depth_max_m)
+
+
+class SimService:
+    """Binds a :class:`Simulator` to the bus: per-robot publishers and the action loop."""
+
+    def __init__(self, sim: Simulator, bus: Bus, settings: Settings):
+        self.sim = sim
+        self.bus = bus
+        self.settings = settings
+        self._pubs: dict[tuple[str, str], Publisher] = {}
+        self.frames_sent = 0
+        # Walked paths of ended episodes, (episode_id, robot) -> points; bounded, the oldest go first.
+        self.trajectories: OrderedDict[tuple[str, str], list[tuple[float, float]]] = OrderedDict()
+        self.actions = bus.subscribe(all_robots("action"), Action, maxsize=1024, drop_oldest=False)
+        self.worker = Worker("sim-actions", self._step).start()
+
+    def _pub(self, robot: str, kind: str) -> Publisher:
+        key = (robot, kind)
+        if key not in self._pubs:
+            k = Keys(robot)
+            if kind == "frames":
+                self._pubs[key] = self.bus.publisher(k.frames, reliable=self.settings.reliable_frames)
+            elif kind == "truth":
+                self._pubs[key] = self.bus.publisher(k.sim_truth, reliable=self.settings.reliable_frames)
+            else:
+                self._pubs[key] = self.bus.publisher(k.episode, reliable=True)
+        return self._pubs[key]
+
+    def publish_frame(self, s: RobotSession) -> None:
+        """Frame and ground truth of the session's current step."""
+        with self.sim.lock:
+            f = s.observe()
+            ep, step, pose = s.episode, s.step, s.pose
+            truth_objects = s.visible_objects(f)
+        cam = self.sim.camera
+        intr = cam.intrinsics
+        now = time.time()
+        frame = Frame(episode_id=ep.episode_id, step=step, stamp_s=now, robot=s.robot,
+                      camera=CameraInfo(width_px=intr.width_px, height_px=intr.height_px, fx_px=intr.fx_px,
+                                        fy_px=intr.fy_px, cx_px=intr.cx_px, cy_px=intr.cy_px,
+                                        depth_min_m=cam.depth_min_m, depth_max_m=cam.depth_max_m),
+                      pose=Pose2D(x_m=pose.x_m, y_m=pose.y_m, yaw_rad=pose.yaw_rad),
+                      T_world_cam=f.T_world_cam.tolist(), camera_height_m=cam.height_m)
+        truth = SimTruth(episode_id=ep.episode_id, step=step, stamp_s=now, robot=s.robot, objects=truth_objects)
+        st = self.settings
+        # Truth first: the sim perception backend needs it by the time the frame arrives.
+        self._pub(s.robot, "truth").put(truth, {"instance_ids": f.instance_ids}, {"instance_ids": st.truth_encoding})
+        self._pub(s.robot, "frames").put(frame, {"rgb": f.rgb, "depth": depth_to_wire(f.depth_m)},
+                                         {"rgb": st.rgb_encoding, "depth": st.depth_encoding})
+        self.frames_sent += 1
+
+    def publish_result(self, result: EpisodeResult) -> None:
+        self._pub(result.robot, "episode").put(result)
+
+    def _step(self) -> None:
+        got = self.actions.get(timeout_s=0.2)
+        if got is None:
+            return
+        try:
+            robot = robot_of(got.key)
+        except ValueError:
+            self.sim.count_drop("bad_key")
+            return
+        if got.msg.robot != robot:
+            self.sim.count_drop("robot_mismatch")
+            return
+        s = self.sim.apply(robot, got.msg.episode_id, got.msg.step, got.msg.action.value)
+        if s is None:
+            return
+        if s.result is not None:
+            self.keep_trajectory(s)
+            self.publish_result(s.result)
+        else:
+            self.publish_frame(s)
+
+    def keep_trajectory(self, s: RobotSession, keep: int = 4096) -> None:
+        self.trajectories[(s.episode.episode_id, s.robot)] = list(s.trajectory)
+        while len(self.trajectories) > keep:
+            self.trajectories.popitem(last=False)
+
+    def close(self) -> None:
+        self.worker.stop()
+
+
+def build_app(settings: Settings | None = None, bus_settings: BusSettings | None = None,
+              episodes: list[Episode] | None = None) -> FastAPI:
+    settings = settings or Settings()
+    state = ServiceState(SERVICE)
+    holder: dict[str, Any] = {}
+    # Loaded here, not in the lifespan, so that a bad file fails the start with a one-line reason.
+    eps = episodes if episodes is not None else load_episodes(settings)
+    # Sets added by POST /episodes/generate before a restart; an unreadable stored file is skipped (logged).
+    store = EpisodeStore(settings.episodes_dir) if settings.episodes_dir else None
+    if store is not None:
+        eps = [*eps, *store.load({e.episode_id: e for e in eps})]
+    generate_lock = store.lock if store is not None else threading.Lock()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        sim = Simulator(eps, camera_of(settings), settings.view_radius_m, settings.render_threads,
+                        renderer=settings.renderer)
+        bus = open_service_bus(state, SERVICE, settings.robot, bus_settings)
+        svc = SimService(sim, bus, settings)
+        holder["svc"] = svc
+        app.state.bus = bus
+        state.checks["worker"] = lambda: not svc.worker.stopping
+        state.details["episodes"] = lambda: str(len(sim.episodes))
+        state.details["frames_sent"] = lambda: str(svc.frames_sent)
+        state.details["actions_applied"] = lambda: str(sim.applied)
+        state.details["actions_dropped"] = lambda: ",".join(f"{k}={v}" for k, v in sorted(sim.dropped.items())) or "0"
+        if store is not None:
+            state.details["episode_store"] = lambda: (f"{store.dir}: {len(store.sets)} sets"
+                                                      + (f", {len(store.errors)} skipped" if store.errors else ""))
+        try:
+            yield
+        finally:
+            svc.close()
+            bus.close()
+
+    app = create_app(settings, state, lifespan)
+
+    def svc() -> SimService:
+        if "svc" not in holder:
+            raise HTTPException(503, detail="simulator is starting")
+        return holder["svc"]
+
+    def episode_or_404(episode_id: str) -> Episode:
+        ep = svc().sim.episodes.get(episode_id)
+        if ep is None:
+            raise HTTPException(404, detail=f"episode_id: no episode {episode_id!r}")
+        return ep
+
+    def robot_or_422(robot: str | None) -> str:
+        r = robot or settings.robot
+        try:
+            return validate_robot(r)
+        except ValueError as exc:
+            raise HTTPException(422, detail=f"robot: {exc}") from None
+
+    @app.get("/episodes", response_model=EpisodeList)
+    def list_episodes(split: str | None = None, offset: int = Query(0, ge=0),
+                      limit: int = Query(100, ge=1, le=10_000)) -> EpisodeList:
+        eps = [e for e in svc().sim.episodes.values() if split is None or e.split == split]
+        page = eps[offset:offset + limit]
+        return EpisodeList(total=len(eps), episodes=[
+            EpisodeSummary(episode_id=e.episode_id, split=e.split, scene_id=e.scene_id, target=e.target_name,
+                           runnable=e.scene_seed is not None) for e in page])
+
+    @app.post("/episodes/generate", response_model=GenerateReply, dependencies=[Depends(require_token)])
+    def generate_split(req: GenerateRequest) -> GenerateReply:
+        if req.split not in SPLITS:
+            raise HTTPException(422, detail=f"split: {req.split!r} is not one of {', '.join(SPLITS)}")
+        try:
+            new = generated_set(req)
+        except ValueError as exc:
+            raise HTTPException(422, detail=f"n: {exc}") from None
+        sim = svc().sim
+        with generate_lock:    # one generate at a time: the clash check still holds when the set is added
+            with sim.lock:
+                clash = [e.episode_id for e in new if e.episode_id in sim.episodes and sim.episodes[e.episode_id] != e]
+                if clash:
+                    raise HTTPException(409, detail=f"name: episode {clash[0]!r} exists with other content; "
+                                                    f"pick another name")
+            if store is not None:      # on disk before it is answerable: a 200 survives a restart
+                try:
+                    store.save(new[0].split, new, req.split, req.seed)
+                except OSError as exc:
+                    raise HTTPException(503, detail=f"episodes_dir: cannot store the set ({exc})") from None
+            with sim.lock:
+                fresh = {e.episode_id: e for e in new if e.episode_id not in sim.episodes}
+                # A new dict, swapped in: readers iterating the old one are not disturbed.
+                sim.episodes = {**sim.episodes, **fresh}
+        first = new[0]
+        return GenerateReply(split=first.split, added=len(fresh), existing=len(new) - len(fresh),
+                             success_radius_m=first.success_radius_m, max_steps=first.max_steps,
+                             episode_ids=[e.episode_id for e in new])
+
+    @app.get("/episodes/{episode_id}/trajectory", response_model=TrajectoryReply)
+    def trajectory(episode_id: str, robot: str | None = None) -> TrajectoryReply:
+        episode_or_404(episode_id)
+        r = robot_or_422(robot)
+        service = svc()
+        pts = service.trajectories.get((episode_id, r))
+        done = pts is not None
+        if pts is None:
+            s = service.sim.sessions.get(r)
+            if s is None or s.episode.episode_id != episode_id:
+                raise HTTPException(404, detail=f"robot: {r!r} has not run episode {episode_id!r}")
+            with service.sim.lock:
+                pts, done = list(s.trajectory), s.done
+        return TrajectoryReply(episode_id=episode_id, robot=r, done=done,
+                               points_xy_m=[[round(float(x), 4), round(float(y), 4)] for x, y in pts])
+
+    @app.get("/episodes/{episode_id}", response_model=EpisodeSummary)
+    def get_episode(episode_id: str) -> EpisodeSummary:
+        e = episode_or_404(episode_id)
+        return EpisodeSummary(episode_id=e.episode_id, split=e.split, scene_id=e.scene_id, target=e.target_name,
+                              runnable=e.scene_seed is not None)
+
+    @app.post("/episodes/{episode_id}/start", response_model=StartReply, dependencies=[Depends(require_token)])
+    def start(episode_id: str, body: StartRequest | None = None) -> StartReply:
+        ep = episode_or_404(episode_id)
+        robot = robot_or_422(body.robot if body else None)
+        service = svc()
+        try:
+            s = service.sim.start(episode_id, robot)
+        except EpisodeNotRunnable as exc:
+            raise HTTPException(422, detail=f"episode_id: {exc}") from None
+        service.publish_frame(s)
+        return StartReply(episode_id=ep.episode_id, robot=robot, text=ep.instruction, target=ep.target_name,
+                          intrinsic_text=ep.intrinsic_text, extrinsic_text=ep.extrinsic_text, split=ep.split,
+                          max_steps=ep.max_steps, success_radius_m=ep.success_radius_m)
+
+    def session_or(status: int, episode_id: str, robot: str | None) -> tuple[SimService, RobotSession]:
+        """The robot's session of ``episode_id``, else HTTP ``status`` naming the robot."""
+        episode_or_404(episode_id)
+        r = robot_or_422(robot)
+        service = svc()
+        s = service.sim.sessions.get(r)
+        if s is None or s.episode.episode_id != episode_id:
+            what = "is not running" if status == 409 else "is not running or has not run"
+            raise HTTPException(status, detail=f"robot: {r!r} {what} episode {episode_id!r}")
+        return service, s
+
+    @app.post("/episodes/{episode_id}/frame", response_model=FrameReply, dependencies=[Depends(require_token)])
+    def republish(episode_id: str, robot: str | None = None) -> FrameReply:
+        service, s = session_or(409, episode_id, robot)
+        r = s.robot
+        if s.done:
+            service.publish_result(s.result)  # type: ignore[arg-type]
+        else:
+            service.publish_frame(s)
+        return FrameReply(episode_id=episode_id, robot=r, step=s.step, done=s.done)
+
+    @app.get("/episodes/{episode_id}/truth", response_model=EpisodeTruthReply)
+    def truth(episode_id: str, robot: str | None = None) -> EpisodeTruthReply:
+        service, s = session_or(404, episode_id, robot)
+        with service.sim.lock:
+            return EpisodeTruthReply(**s.truth())
+
+    @app.get("/episodes/{episode_id}/result", response_model=EpisodeResult)
+    def result(episode_id: str, robot: str | None = None) -> Any:
+        episode_or_404(episode_id)
+        r = robot_or_422(robot)
+        res = svc().sim.results.get((episode_id, r))
+        if res is None:
+            raise HTTPException(404, detail=f"result: episode {episode_id!r} has not ended for robot {r!r}")
+        return res
+
+    @app.get("/robots", response_model=list[RobotState])
+    def robots() -> list[RobotState]:
+        out = []
+        for s in list(svc().sim.sessions.values()):
+            out.append(RobotState(robot=s.robot, episode_id=s.episode.episode_id, step=s.step, x_m=s.pose.x_m,
+                                  y_m=s.pose.y_m, yaw_rad=s.pose.yaw_rad, path_length_m=s.path_m,
+                                  collisions=s.collisions, done=s.done))
+        return out
+
+    return app
+
+
+def main(settings: Settings | None = None) -> None:
+    settings = settings or Settings()
+    configure_logging(settings.log_level)
+    try:
+        app = build_app(settings)
+    except (EpisodeFileError, ValueError) as exc:
+        raise SystemExit(f"sim: {exc}") from None
+    serve(app, settings)

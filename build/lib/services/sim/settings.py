@@ -1,0 +1,62 @@
+"""Settings of the sim service (environment prefix ``CNAV_SIM_``)."""
+
+from __future__ import annotations
+
+import os
+from typing import Literal, get_args
+
+from pydantic import Field, model_validator
+
+from services.common.settings import ServiceSettings, service_config
+
+RendererChoice = Literal["auto", "raster", "raycast"]
+RENDERER_ENV = "CNAV_SIM_RENDERER"
+
+
+def renderer_from_env() -> RendererChoice:
+    """The renderer ``CNAV_SIM_RENDERER`` asks for (default ``auto``), for callers without a Settings
+    object (the CLI's one-off renders, benchmarks); ValueError for an unknown name."""
+    value = os.environ.get(RENDERER_ENV) or "auto"
+    if value not in get_args(RendererChoice):
+        raise ValueError(f"{RENDERER_ENV}={value!r}: expected one of {', '.join(get_args(RendererChoice))}")
+    return value  # type: ignore[return-value]
+
+
+class Settings(ServiceSettings):
+    model_config = service_config("SIM")
+
+    http_port: int = Field(default=8001, ge=0, le=65535, description="HTTP port")
+    episodes: str | None = Field(default=None, description="Episode file (.json.gz; contextnav, CoIN-Bench or "
+                                 "InstanceNav format). Unset: generate split/n/seed at start-up")
+    episodes_dir: str | None = Field(default=None, description="Folder where POST /episodes/generate stores "
+                                     "the sets it adds (one .json.gz per name, written atomically) and from which "
+                                     "a (re)started simulator loads them back. Unset: not stored. The launcher "
+                                     "sets RUN_DIR/sim-episodes (emptied by each `up`)")
+    split: str = Field(default="coin-seen", description="Split generated when no episode file is given")
+    n: int = Field(default=6, ge=0, le=10_000, description="Episodes generated at start-up")
+    seed: int = Field(default=0, ge=0, description="Seed of the generated episodes")
+    width_px: int = Field(default=640, ge=16, le=4096)
+    height_px: int = Field(default=480, ge=16, le=4096)
+    hfov_deg: float = Field(default=79.0, gt=1, lt=179)
+    camera_height_m: float = Field(default=0.88, gt=0.1, le=2.4, description="0.88 m; CoIN-Bench agents use 1.31 m")
+    depth_min_m: float = Field(default=0.5, ge=0.0)
+    depth_max_m: float = Field(default=5.0, gt=0.0)
+    view_radius_m: float = Field(default=1.0, gt=0.0, le=3.0,
+                                 description="An object's view region: navigable cells within this of its footprint")
+    renderer: RendererChoice = Field(default="auto", description="raster: OpenGL through EGL (Mesa's llvmpipe "
+                                     "without a GPU); raycast: open3d ray casting; auto: raster, else raycast "
+                                     "with a warning saying why")
+    render_threads: int = Field(default=0, ge=0, le=64, description="Threads building the ray caster's "
+                                "acceleration structure (0 = all cores); the rasteriser's are Mesa's "
+                                "LP_NUM_THREADS")
+    rgb_encoding: Literal["raw", "zlib", "png", "jpeg"] = "raw"
+    depth_encoding: Literal["raw", "zlib", "png"] = "zlib"
+    truth_encoding: Literal["raw", "zlib"] = "zlib"
+    reliable_frames: bool = Field(default=False, description="Frames with BLOCK congestion control (lock-step "
+                                  "benchmarks on a loaded machine); default DROP as DESIGN.md says")
+
+    @model_validator(mode="after")
+    def _depth(self) -> Settings:
+        if self.depth_max_m <= self.depth_min_m:
+            raise ValueError("depth_max_m must exceed depth_min_m")
+        return self

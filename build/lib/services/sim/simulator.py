@@ -1,0 +1,214 @@
+"""The embedded simulator's episode logic, per robot (no bus, no HTTP: :mod:`services.sim.service` wires it).
+
+One :class:`Simulator` serves several robots; each has its own :class:`RobotSession` (episode, pose, step
+counter, walked path). Step ``t`` is the number of actions applied so far; frame ``t`` is what the agent
+sees before its ``t``-th action. An action is applied only when it names the robot's running episode and
+its current step; anything else is dropped and counted. ``stop`` or reaching ``max_steps`` ends the
+episode and scores it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.common.messages import EpisodeResult, TruthObject
+from services.sim.episodes import Episode
+from services.sim.furnish import SceneObject
+from services.sim.geodesic import lookup
+from services.sim.metrics import score
+from services.sim.motion import AgentPose
+from services.sim.motion import step as motion_step
+from services.sim.objects import SYNONYMS
+from services.sim.render import CameraSpec, RenderedFrame, Renderer
+from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
+from services.sim.settings import RendererChoice
+
+# The target counts as "in view" in a frame where it covers at least this share of the pixels (0.1%: about
+# 300 px at 640x480, 43 px at 240x180): enough for a detector to have a chance, not a sliver at the border.
+TARGET_IN_VIEW_FRACTION = 0.001
+
+
+class EpisodeNotRunnable(ValueError):
+    """The episode needs a scene this simulator cannot load (e.g. an HM3D scan)."""
+
+
+@dataclass
+class RobotSession:
+    robot: str
+    episode: Episode
+    scene: Scene
+    renderer: Renderer
+    pose: AgentPose
+    step: int = 0
+    path_m: float = 0.0
+    collisions: int = 0
+    trajectory: list[tuple[float, float]] = field(default_factory=list)
+    actions: list[str] = field(default_factory=list)
+    result: EpisodeResult | None = None
+    shortest_m: float = 0.0
+    # What the agent's camera has shown of the target (for failure attribution, never sent to the agent).
+    target_seen_steps: int = 0
+    target_first_seen_step: int = -1
+    target_max_px: int = 0
+    _frame: RenderedFrame | None = None
+    _frame_step: int = -1
+
+    @property
+    def done(self) -> bool:
+        return self.result is not None
+
+    def observe(self) -> RenderedFrame:
+        """The frame of the current step (rendered once per step)."""
+        if self._frame is None or self._frame_step != self.step:
+            self._frame = self.renderer.render(self.pose.x_m, self.pose.y_m, self.pose.yaw_rad)
+            self._frame_step = self.step
+            self._note_target(self._frame)
+        return self._frame
+
+    def _note_target(self, frame: RenderedFrame) -> None:
+        ids = frame.instance_ids
+        px = int(np.count_nonzero(ids == self.episode.object_instance_id))
+        self.target_max_px = max(self.target_max_px, px)
+        if px >= max(1, int(TARGET_IN_VIEW_FRACTION * ids.size)):
+            self.target_seen_steps += 1
+            if self.target_first_seen_step < 0:
+                self.target_first_seen_step = self.step
+
+    def visible_objects(self, frame: RenderedFrame, min_pixels: int = 1) -> list[TruthObject]:
+        ids, counts = np.unique(frame.instance_ids, return_counts=True)
+        objs = self.scene.by_id
+        out = []
+        for i, c in zip(ids.tolist(), counts.tolist()):
+            if i <= 0 or c < min_pixels or i not in objs:
+                continue
+            out.append(truth_object(objs[i]))
+        return out
+
+    def truth(self) -> dict:
+        """The episode's target and distractors and what the camera showed of the target: for scoring
+        and failure attribution by a benchmark operator, never for the agent."""
+        ep, objs = self.episode, self.scene.by_id
+        return {"episode_id": ep.episode_id, "robot": self.robot, "done": self.done, "step": self.step,
+                "target": truth_object(objs[ep.object_instance_id]),
+                "distractors": [truth_object(objs[d]) for d in ep.distractor_ids if d in objs],
+                "target_seen_steps": self.target_seen_steps, "target_first_seen_step": self.target_first_seen_step,
+                "target_max_px": self.target_max_px,
+                "image_px": int(self._frame.instance_ids.size) if self._frame is not None else 0,
+                "final_xy_m": [round(self.pose.x_m, 4), round(self.pose.y_m, 4)]}
+
+
+def truth_object(o: SceneObject) -> TruthObject:
+    """A scene object as the simulator's ground-truth record."""
+    return TruthObject(instance_id=o.id, category=o.category, names=list(SYNONYMS.get(o.category, ())),
+                       color=o.color_name, shape=o.shape,
+                       center_m=[round(v, 4) for v in o.center], size_m=[round(v, 4) for v in o.size],
+                       room_id=o.room_id)
+
+
+class Simulator:
+    """Episodes, scene/renderer caches and robot sessions, behind one lock."""
+
+    def __init__(self, episodes: list[Episode], camera: CameraSpec | None = None, view_radius_m: float = VIEW_RADIUS_M,
+                 render_threads: int = 0, cache_scenes: int = 4, renderer: RendererChoice | None = None):
+        """``renderer``: auto | raster | raycast (None: ``CNAV_SIM_RENDERER``), see :mod:`services.sim.render`."""
+        self.camera = camera or CameraSpec()
+        self.view_radius_m = view_radius_m
+        self.render_threads = render_threads
+        self.renderer = renderer
+        self.episodes: dict[str, Episode] = {}
+        for e in episodes:
+            if e.episode_id in self.episodes:
+                raise ValueError(f"duplicate episode_id {e.episode_id!r}")
+            self.episodes[e.episode_id] = e
+        self.sessions: dict[str, RobotSession] = {}
+        self.results: dict[tuple[str, str], EpisodeResult] = {}
+        self.dropped: dict[str, int] = {}
+        self.applied = 0
+        self.lock = threading.RLock()
+        self._renderers: OrderedDict[int, tuple[Scene, Renderer]] = OrderedDict()
+        self._cache_scenes = cache_scenes
+
+    def _scene(self, seed: int) -> tuple[Scene, Renderer]:
+        if seed in self._renderers:
+            self._renderers.move_to_end(seed)
+            return self._renderers[seed]
+        scene = build_scene(seed, None, self.view_radius_m)
+        pair = (scene, Renderer(scene.mesh, self.camera, self.render_threads, self.renderer))
+        self._renderers[seed] = pair
+        while len(self._renderers) > self._cache_scenes:
+            self._renderers.popitem(last=False)
+        return pair
+
+    def count_drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def start(self, episode_id: str, robot: str) -> RobotSession:
+        """Reset ``robot`` to the episode's start; KeyError for an unknown id, EpisodeNotRunnable for a
+        Habitat-only episode."""
+        ep = self.episodes[episode_id]
+        if ep.scene_seed is None:
+            raise EpisodeNotRunnable(f"episode {episode_id} needs the Habitat scene {ep.scene_id}; "
+                                     "the embedded simulator only runs procedurally generated scenes")
+        with self.lock:
+            scene, renderer = self._scene(ep.scene_seed)
+            pose = AgentPose(ep.start.x_m, ep.start.y_m, ep.start.yaw_rad)
+            field_ = scene.distance_field(ep.object_instance_id)
+            s = RobotSession(robot, ep, scene, renderer, pose, trajectory=[(pose.x_m, pose.y_m)])
+            s.shortest_m = lookup(scene.grid, field_, pose.x_m, pose.y_m)
+            self.sessions[robot] = s
+            self.results.pop((episode_id, robot), None)
+            return s
+
+    def apply(self, robot: str, episode_id: str, step: int, action: str) -> RobotSession | None:
+        """Apply an action if it is the robot's current one; None (and counted) otherwise."""
+        with self.lock:
+            s = self.sessions.get(robot)
+            if s is None:
+                self.count_drop("no_episode")
+                return None
+            if s.done:
+                self.count_drop("episode_over")
+                return None
+            if episode_id != s.episode.episode_id:
+                self.count_drop("other_episode")
+                return None
+            if step != s.step:
+                self.count_drop("late" if step < s.step else "early")
+                return None
+            res = motion_step(s.pose, action, s.scene.is_navigable)
+            s.pose = res.pose
+            s.path_m += res.moved_m
+            s.collisions += int(res.collided)
+            s.step += 1
+            s.actions.append(action)
+            if res.moved_m > 0:
+                s.trajectory.append((s.pose.x_m, s.pose.y_m))
+            self.applied += 1
+            if action == "stop" or s.step >= s.episode.max_steps:
+                self._finish(s, stopped=(action == "stop"))
+            return s
+
+    def _finish(self, s: RobotSession, stopped: bool) -> None:
+        ep, scene = s.episode, s.scene
+        final = lookup(scene.grid, scene.distance_field(ep.object_instance_id), s.pose.x_m, s.pose.y_m)
+        if not math.isfinite(final):
+            # Off the target's navigable component (cannot normally happen): report the straight-line
+            # distance to the footprint plus the view radius, so the wire value stays finite.
+            o = scene.object(ep.object_instance_id)
+            dx = max(o.lo[0] - s.pose.x_m, s.pose.x_m - o.hi[0], 0.0)
+            dy = max(o.lo[1] - s.pose.y_m, s.pose.y_m - o.hi[1], 0.0)
+            final = math.hypot(dx, dy) + scene.view_radius_m
+        dd = [lookup(scene.grid, scene.distance_field(d), s.pose.x_m, s.pose.y_m) for d in ep.distractor_ids]
+        sc = score(stopped, s.step, ep.max_steps, final, dd, s.shortest_m, s.path_m, ep.success_radius_m)
+        s.result = EpisodeResult(
+            episode_id=ep.episode_id, robot=s.robot, split=ep.split, success=sc.success, spl=round(sc.spl, 6),
+            outcome=sc.outcome, steps=s.step, path_length_m=round(s.path_m, 4),
+            geodesic_start_m=round(s.shortest_m, 4) if math.isfinite(s.shortest_m) else 0.0,
+            final_distance_m=round(final, 4),
+            success_radius_m=ep.success_radius_m, max_steps=ep.max_steps)
+        self.results[(ep.episode_id, s.robot)] = s.result
