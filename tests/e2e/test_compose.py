@@ -4,7 +4,8 @@
 Needs a Docker engine and the image ``contextnav:latest`` (``deploy/test-compose.sh`` starts the engine and
 builds the image offline, then runs this module). The test brings the compose project up with the CPU
 override (perception on the ``sim`` backend, no GPU) plus a small test override (a 240x180 camera, which
-keeps the episode short on two cores), under its own project name and on free loopback host ports, and:
+keeps the episode short on two cores, and lock-step frames), under its own project name and on free
+loopback host ports, and:
 
 - waits until every container reports healthy (bounded) and checks that every published port binds
   127.0.0.1 (in the engine's records and in the host's listening sockets) and that the project's network
@@ -59,12 +60,16 @@ HEALTHY_TIMEOUT_S = 420      # cold start of six containers on two cores, percep
 EPISODE_TIMEOUT_S = 420      # one episode, not counting the time spent degraded
 RECOVERY_TIMEOUT_S = 180     # a perception container back and the goal moving again
 TEST_OVERRIDE = """\
-# Written by tests/e2e/test_compose.py: a smaller camera keeps the episode short on two cores.
+# Written by tests/e2e/test_compose.py: a smaller camera keeps the episode short on two cores, and frames
+# with BLOCK congestion control (lock-step, as the repository's other end-to-end tests and the benchmarks
+# run the simulator on a loaded machine; the default DROP lost a frame now and then, and each loss costs a
+# 15 s stall before the re-send).
 services:
   sim:
     environment:
       CNAV_SIM_WIDTH_PX: "240"
       CNAV_SIM_HEIGHT_PX: "180"
+      CNAV_SIM_RELIABLE_FRAMES: "true"
 """
 
 
@@ -216,7 +221,8 @@ class MapWatch:
                      (f"cnav/{ROBOT}/map/state", f"cnav/{ROBOT}/map/{layer}")]
         self.states: dict[str, list[MapState]] = {}
         self.layers: dict[str, list[MapLayer]] = {}
-        self.shapes: dict[str, tuple[int, ...]] = {}
+        # per stream: (the grid its header declares, the decoded array's shape) of its latest message
+        self.shapes: dict[str, tuple[tuple[int, int], tuple[int, ...]]] = {}
         self.errors: list[str] = []
 
     def _on(self, sample: Any) -> None:      # no Zenoh calls or blocking here: hand over to the queue
@@ -235,11 +241,11 @@ class MapWatch:
                 if key.endswith("/map/state"):
                     msg, arrays = codec.decode(payload, MapState)
                     self.states.setdefault(msg.episode_id, []).append(msg)
-                    self.shapes["navigable"] = arrays["navigable"].shape
+                    self.shapes["state"] = ((msg.grid.rows, msg.grid.cols), arrays["navigable"].shape)
                 else:
                     lay, arrays = codec.decode(payload, MapLayer)
                     self.layers.setdefault(lay.episode_id, []).append(lay)
-                    self.shapes[lay.layer.value] = arrays["data"].shape
+                    self.shapes[lay.layer.value] = ((lay.grid.rows, lay.grid.cols), arrays["data"].shape)
             except codec.CodecError as exc:
                 self.errors.append(f"{key}: {exc}")
 
@@ -298,6 +304,7 @@ class Episode:
         self.goal_id = ""
         self.last: dict[str, Any] = {}
         self.frames_resent = 0
+        self.resent_at: list[int] = []     # the goal's step count at each re-send
 
     def start(self) -> None:
         r = self.s.post("sim", f"/episodes/{self.episode_id}/start", json={"robot": ROBOT})
@@ -327,6 +334,7 @@ class Episode:
         r = self.s.post("sim", f"/episodes/{self.episode_id}/frame", params={"robot": ROBOT})
         if r.status_code == 200:
             self.frames_resent += 1
+            self.resent_at.append(int(self.last.get("steps", -1)))
 
     def wait(self, until: Any, timeout_s: float, what: str, stall_resend_s: float | None = None) -> float:
         t0 = time.monotonic()
@@ -459,22 +467,25 @@ def test_compose_stack_as_a_user_runs_it(tmp_path: Path) -> None:
                                        "outcome": result["outcome"], "spl": result["spl"],
                                        "wall_s": round(time.monotonic() - ep.t0, 1),
                                        "wall_without_recoveries_s": round(time.monotonic() - ep.t0 - degraded_total, 1),
-                                       "frames_resent": ep.frames_resent})
+                                       "frames_resent": ep.frames_resent, "resent_at_steps": ep.resent_at})
             if not faults:
                 break
         assert not faults, f"the episodes ended before every fault was tried: {faults} left"
 
         watch.drain()
         assert not watch.errors, watch.errors[:3]
-        state = next(s for s in watch.states.get(episode_ids[0], []))
-        assert state.robot == ROBOT and state.grid.rows > 0 and watch.shapes["navigable"] == (state.grid.rows,
-                                                                                              state.grid.cols)
+        states = watch.states[episode_ids[0]]
+        assert all(s.robot == ROBOT for s in states)
+        assert len({s.step for s in states}) >= report["episodes"][0]["steps"] // 2, (
+            f"map states of only {len({s.step for s in states})} steps seen")
+        grid, shape = watch.shapes["state"]
+        assert shape == grid and grid[0] > 1 and grid[1] > 1, (grid, shape)
         layers = [lay for eps in watch.layers.values() for lay in eps]
         assert layers, f"no cnav/{ROBOT}/map/{watch.layer} layer arrived"
-        assert layers[-1].layer.value == watch.layer and watch.shapes[watch.layer] == (layers[-1].grid.rows,
-                                                                                       layers[-1].grid.cols)
+        grid, shape = watch.shapes[watch.layer]
+        assert {lay.layer.value for lay in layers} == {watch.layer} and shape == grid, (grid, shape)
         report["map"] = {"states": sum(len(v) for v in watch.states.values()), "layers": len(layers),
-                         "grid": [state.grid.rows, state.grid.cols]}
+                         "last_grid": list(grid)}
 
         metrics = stack.get("planner", "/metrics")
         assert metrics.status_code == 200 and "cnav_planner_steps_total" in metrics.text
