@@ -36,6 +36,7 @@ import signal
 import socket
 import subprocess
 import time
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -184,6 +185,23 @@ class Stack:
         waiting = sorted(s for s, v in states.items() if v != "healthy")
         raise AssertionError(f"{why}: not healthy within {timeout_s:.0f} s: {states}\n{self.logs(*waiting)}")
 
+    def wait_back(self, service: str, since: float, timeout_s: float, why: str) -> float:
+        """Wait until ``service`` runs again in a container started after ``since`` (wall clock) and the
+        engine's health probe has passed since that start. (Docker 20.10 keeps a container's health status
+        across a restart, so "healthy" alone may be the state from before the fault.)"""
+        t0 = time.monotonic()
+        state: dict[str, Any] = {}
+        while time.monotonic() - t0 < timeout_s:
+            state = self.inspect(service)["State"]
+            started = _docker_time(state.get("StartedAt", ""))
+            if state.get("Running") and started > since:
+                probes = state.get("Health", {}).get("Log") or []
+                if any(p.get("ExitCode") == 0 and _docker_time(p.get("Start", "")) > started for p in probes):
+                    return time.monotonic() - t0
+            time.sleep(0.5)
+        raise AssertionError(f"{why}: {service} not back and healthy within {timeout_s:.0f} s: "
+                             f"{json.dumps(state)[:1500]}\n{self.logs(service)}")
+
     def logs(self, *services: str, tail: int = 25) -> str:
         r = self.run("logs", "--no-color", "--tail", str(tail), *services, timeout=60, check=False)
         return r.stdout[-6000:] + r.stderr[-1000:]
@@ -286,6 +304,16 @@ def _check_loopback_and_pool(stack: Stack) -> dict[str, Any]:
     return {"subnets": subnets, "pool": pool}
 
 
+def _docker_time(text: str) -> float:
+    """Epoch seconds of an engine timestamp (RFC 3339 with nanoseconds); 0 for none."""
+    if not text or text.startswith("0001-"):
+        return 0.0
+    head, _, frac = text.rstrip("Z").partition(".")
+    frac, tz = (frac.split("+", 1) + [""])[:2] if "+" in frac else (frac, "")
+    stamp = datetime.fromisoformat(f"{head}.{(frac or '0')[:6]:0<6}+{tz or '00:00'}")
+    return stamp.timestamp()
+
+
 def _metric_sum(text: str, name: str) -> float:
     total = 0.0
     for line in text.splitlines():
@@ -360,7 +388,7 @@ class Episode:
         before = self.s.inspect("perception")
         restarts0 = before["RestartCount"]
         step0 = self.poll()["steps"]
-        t_fault = time.monotonic()
+        t_fault, wall_fault = time.monotonic(), time.time()
         if how == "docker kill":
             docker("kill", self.s.container("perception"))
         else:
@@ -380,7 +408,7 @@ class Episode:
             if not info["State"]["Running"] and info["RestartCount"] == restarts0:
                 self.s.run("start", "perception", timeout=120)
                 restarted_by = "docker compose start (the engine applies no restart policy after docker kill)"
-        self.s.wait_healthy(("perception",), RECOVERY_TIMEOUT_S, f"perception back after {how}")
+        self.s.wait_back("perception", wall_fault, RECOVERY_TIMEOUT_S, f"after {how}")
         healthy_s = time.monotonic() - t_fault
         if how == "crash":
             assert self.s.inspect("perception")["RestartCount"] == restarts0 + 1, "the restart policy did not act"
