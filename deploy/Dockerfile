@@ -32,8 +32,11 @@ RUN python3.11 -m venv /opt/venv && /opt/venv/bin/pip install ${PIP_ARGS} "setup
 # On a GPU host with PyPI this pin resolves to the CUDA build of the same version; offline, to the CPU
 # wheel the host put into the wheelhouse.
 RUN /opt/venv/bin/pip install ${PIP_ARGS} torch==2.13.0
-# The project's metadata alone (no packages yet): installs every dependency of the extras, then the hollow
-# project is removed again, so this layer does not change with the code.
+# Offline, the wheelhouse carries the resolved set as a lock (build-offline.sh): installed before
+# pyproject.toml is seen, so an edit there that changes no dependency reinstalls nothing.
+RUN if [ -f /wheels/requirements.lock ]; then /opt/venv/bin/pip install ${PIP_ARGS} -r /wheels/requirements.lock; fi
+# The project's metadata alone (no packages yet): installs every dependency of the extras (offline: all
+# there already), then the hollow project is removed again, so this layer does not change with the code.
 COPY pyproject.toml README.md /src/
 RUN /opt/venv/bin/pip install ${PIP_ARGS} "/src[${EXTRAS}]" && /opt/venv/bin/pip uninstall -y contextnav
 
