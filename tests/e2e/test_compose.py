@@ -71,6 +71,12 @@ services:
       CNAV_SIM_WIDTH_PX: "240"
       CNAV_SIM_HEIGHT_PX: "180"
       CNAV_SIM_RELIABLE_FRAMES: "true"
+# No NAT out of the project's network: container traffic stays between the containers and the host's
+# loopback ports (published ports go through the engine's proxy, which needs none).
+networks:
+  default:
+    driver_opts:
+      com.docker.network.bridge.enable_ip_masquerade: "false"
 """
 
 
@@ -293,8 +299,9 @@ def _check_loopback_and_pool(stack: Stack) -> dict[str, Any]:
     pool = os.environ.get("CNAV_DOCKER_POOL")
     subnets = []
     for net in nets:
-        cfg = json.loads(docker("network", "inspect", net).stdout)[0]["IPAM"]["Config"]
-        for c in cfg:
+        info = json.loads(docker("network", "inspect", net).stdout)[0]
+        assert info["Options"].get("com.docker.network.bridge.enable_ip_masquerade") == "false", info["Options"]
+        for c in info["IPAM"]["Config"]:
             sub = ipaddress.ip_network(c["Subnet"])
             subnets.append(str(sub))
             if pool:
@@ -439,6 +446,8 @@ def test_compose_stack_as_a_user_runs_it(tmp_path: Path) -> None:
         for svc in HTTP:
             h = stack.get(svc, "/health")
             assert h.status_code == 200, f"{svc} /health from the host: {h.status_code} {h.text}"
+        viewer = stack.get("planner", "/")      # the page is package data: a non-editable install must carry it
+        assert viewer.status_code == 200 and "<html" in viewer.text.lower(), (viewer.status_code, viewer.text[:200])
 
         # Episode sets survive a restart of the simulator (CNAV_SIM_EPISODES_DIR on a named volume).
         listed = stack.get("sim", "/episodes").json()
