@@ -20,7 +20,8 @@ loopback host ports, and:
   ``docker compose start perception`` brings it back; the test checks the engine did not restart it by
   itself) and once as a crash (SIGKILL of the container's main process from the host), which the restart
   policy (``unless-stopped``) must undo with no help;
-- follows the goal to its end (planner HTTP), reads the simulator's result and ``/metrics``;
+- follows the goal to its end (planner HTTP) and reads the simulator's result, then runs one more episode
+  without faults (its wall time is the episode time reported), and reads ``/metrics``;
 - ``docker compose down -v`` and asserts no container, network or volume of the project is left.
 
 Timings (to healthy, each episode, each recovery) are written to ``artifacts/compose/report.json``.
@@ -53,6 +54,8 @@ DEPLOY = ROOT / "deploy"
 PROJECT = os.environ.get("CNAV_COMPOSE_PROJECT", "cnavtest")
 IMAGE = os.environ.get("CNAV_IMAGE", "contextnav:latest")
 REPORT = ROOT / "artifacts" / "compose" / "report.json"
+# More compose files on top (os.pathsep-separated), e.g. to try the test against a broken setting.
+EXTRA_FILES = [Path(f) for f in os.environ.get("CNAV_COMPOSE_EXTRA_FILES", "").split(os.pathsep) if f]
 ROBOT = "robot0"
 SERVICES = ("router", "sim", "llm_parser", "perception", "mapping", "planner")
 HTTP = {"planner": 8000, "sim": 8001, "llm_parser": 8002, "perception": 8003, "mapping": 8004}
@@ -160,8 +163,8 @@ class Stack:
         return f"http://127.0.0.1:{self.host_port[service]}"
 
     def run(self, *args: str, timeout: float = 120, check: bool = True) -> subprocess.CompletedProcess:
-        return _run([self.compose, "-p", PROJECT, "-f", str(DEPLOY / "docker-compose.yml"),
-                     "-f", str(DEPLOY / "docker-compose.cpu.yml"), "-f", str(self.override), *args],
+        files = [DEPLOY / "docker-compose.yml", DEPLOY / "docker-compose.cpu.yml", self.override, *EXTRA_FILES]
+        return _run([self.compose, "-p", PROJECT, *(a for f in files for a in ("-f", str(f))), *args],
                     timeout, check, env=self.env)
 
     def container(self, service: str) -> str:
@@ -452,7 +455,7 @@ def test_compose_stack_as_a_user_runs_it(tmp_path: Path) -> None:
         # Episode sets survive a restart of the simulator (CNAV_SIM_EPISODES_DIR on a named volume).
         listed = stack.get("sim", "/episodes").json()
         assert listed["total"] > 0 and all(e["runnable"] for e in listed["episodes"]), listed
-        spec = {"split": "instancenav", "n": 3, "seed": 0, "name": "compose-check", "max_steps": 400}
+        spec = {"split": "instancenav", "n": 4, "seed": 0, "name": "compose-check", "max_steps": 400}
         assert stack.post("sim", "/episodes/generate", auth=False, json=spec).status_code == 401
         gen = stack.post("sim", "/episodes/generate", json=spec, timeout=120)
         assert gen.status_code == 200, gen.text
@@ -468,10 +471,11 @@ def test_compose_stack_as_a_user_runs_it(tmp_path: Path) -> None:
         watch = MapWatch(stack.host_port["router"])
         faults = ["docker kill", "crash"]
         report["episodes"], report["recoveries"] = [], []
+        clean_done = False         # after the faults, one episode with none: the episode time without them
         for episode_id in episode_ids:
             ep = Episode(stack, watch, episode_id)
             ep.start()
-            degraded_total = 0.0
+            degraded_total, injected = 0.0, []
             last_steps, last_move = -1, time.monotonic()
             while True:
                 g = ep.poll()
@@ -481,6 +485,7 @@ def test_compose_stack_as_a_user_runs_it(tmp_path: Path) -> None:
                 if faults and g["state"] != "degraded" and g["steps"] >= threshold:
                     rec = ep.take_perception_away(faults.pop(0))
                     report["recoveries"].append(rec)
+                    injected.append(rec["fault"])
                     degraded_total += rec["to_moving_again_s"]
                     last_move = time.monotonic()
                     continue
@@ -500,14 +505,16 @@ def test_compose_stack_as_a_user_runs_it(tmp_path: Path) -> None:
             assert result["steps"] > 0 and result["outcome"] in ("success", "distractor", "off-target", "time-out")
             ep.watch.drain()
             assert ep.watch.states.get(episode_id), f"no map state of {episode_id} on cnav/{ROBOT}/map/state"
-            report["episodes"].append({"episode_id": episode_id, "state": g["state"], "steps": result["steps"],
-                                       "outcome": result["outcome"], "spl": result["spl"],
-                                       "wall_s": round(time.monotonic() - ep.t0, 1),
-                                       "wall_without_recoveries_s": round(time.monotonic() - ep.t0 - degraded_total, 1),
+            wall = time.monotonic() - ep.t0
+            report["episodes"].append({"episode_id": episode_id, "faults": injected, "state": g["state"],
+                                       "steps": result["steps"], "outcome": result["outcome"], "spl": result["spl"],
+                                       "wall_s": round(wall, 1), "steps_per_s": round(result["steps"] / wall, 1),
                                        "frames_resent": ep.frames_resent, "resent_at_steps": ep.resent_at})
-            if not faults:
+            clean_done = clean_done or not injected
+            if not faults and clean_done:
                 break
         assert not faults, f"the episodes ended before every fault was tried: {faults} left"
+        assert clean_done, "no episode ran without a fault"
 
         watch.drain()
         assert not watch.errors, watch.errors[:3]
