@@ -41,8 +41,13 @@ ensure_dockerd() {
 
 start() {
   if engine_up; then
-    say "an engine is already running; using it (it is not stopped at the end, and its address pools are its own)"
-    rm -f "$PIDFILE"
+    if [ -f "$PIDFILE" ] && kill -0 "$(cat "$PIDFILE")" 2>/dev/null; then
+      # Started by an earlier `start` of this script: whoever ran that one stops it (`stop`).
+      say "the engine an earlier 'start' launched is running (pid $(cat "$PIDFILE")); using it"
+    else
+      say "an engine is already running; using it (it is not stopped at the end, and its address pools are its own)"
+      rm -f "$PIDFILE"
+    fi
     return 0
   fi
   command -v docker >/dev/null 2>&1 || ensure_dockerd || return 1

@@ -45,7 +45,8 @@ if ! timeout 10 docker info >/dev/null 2>&1; then
   STARTED_ENGINE=1
 fi
 deploy/docker-engine.sh start
-[ "$STARTED_ENGINE" = 1 ] || unset CNAV_DOCKER_POOL   # an engine found running has pools of its own
+# An engine found running has pools of its own, unless an earlier `docker-engine.sh start` launched it.
+[ "$STARTED_ENGINE" = 1 ] || [ -f "${CNAV_DOCKER_STATE:-$ROOT/.cache/docker-engine}/dockerd.pid" ] || unset CNAV_DOCKER_POOL
 
 t0=$(date +%s)
 deploy/build-offline.sh
