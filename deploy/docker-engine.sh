@@ -2,7 +2,9 @@
 # A Docker engine for the container tests, started only when none answers, and stopped only if started here.
 #
 #   deploy/docker-engine.sh start   # engine answering `docker info` afterwards (exit 1 with the reason if not)
-#   deploy/docker-engine.sh stop    # stops the dockerd that `start` launched; a no-op for an engine found running
+#   deploy/docker-engine.sh stop    # stops the dockerd that `start` launched (and removes the docker0 bridge,
+#                                   # iptables rules and FORWARD policy it left, where they were not there
+#                                   # before); a no-op for an engine found running
 #   deploy/docker-engine.sh check   # can an engine be had here? start + stop; prints the reason on failure
 #
 # When no engine answers, Debian's docker.io is installed if dockerd is missing (root only), and dockerd is
@@ -74,6 +76,16 @@ start() {
   "log-opts": {"max-size": "10m", "max-file": "2"}
 }
 EOF
+  # What the engine leaves on the host after it stops (its bridge, its iptables chains) is removed by `stop`
+  # only if it was not there before.
+  if ip link show docker0 >/dev/null 2>&1; then rm -f "$STATE/remove-bridge"; else touch "$STATE/remove-bridge"; fi
+  if iptables -S 2>/dev/null | grep -q DOCKER || iptables -t nat -S 2>/dev/null | grep -q DOCKER; then
+    rm -f "$STATE/remove-iptables"
+  else
+    touch "$STATE/remove-iptables"
+    iptables -S FORWARD 2>/dev/null | awk '$1 == "-P" {print $3}' >"$STATE/forward-policy" || true
+    cat /proc/sys/net/ipv4/ip_forward >"$STATE/ip-forward" 2>/dev/null || true
+  fi
   say "starting dockerd (pool $POOL, bridge $BIP, log $LOG)"
   # In the background of a non-interactive shell SIGINT is ignored, so a Ctrl-C reaches the caller's
   # trap (which runs `compose down`, then `stop`) before the engine goes.
@@ -98,6 +110,25 @@ EOF
   say "dockerd ready in $(( SECONDS - t0 )) s (pid $(cat "$PIDFILE"))"
 }
 
+# The engine's own iptables rules and chains (DOCKER*), in the filter and nat tables.
+remove_iptables() {
+  local table rule chain
+  for table in filter nat; do
+    iptables -t "$table" -S 2>/dev/null | grep -E '^-A ' | grep -E 'DOCKER|docker0|br-[0-9a-f]{12}' | while read -r rule; do
+      # shellcheck disable=SC2086  # the rule is a list of arguments
+      iptables -t "$table" ${rule/-A/-D} 2>/dev/null || true
+    done
+    for chain in $(iptables -t "$table" -S 2>/dev/null | awk '$1 == "-N" && $2 ~ /^DOCKER/ {print $2}'); do
+      iptables -t "$table" -F "$chain" 2>/dev/null || true
+      iptables -t "$table" -X "$chain" 2>/dev/null || true
+    done
+  done
+  # dockerd sets the FORWARD policy to DROP and turns on IPv4 forwarding: put back what was there.
+  [ -s "$STATE/forward-policy" ] && iptables -P FORWARD "$(cat "$STATE/forward-policy")" 2>/dev/null || true
+  [ -s "$STATE/ip-forward" ] && sysctl -qw net.ipv4.ip_forward="$(cat "$STATE/ip-forward")" 2>/dev/null || true
+  rm -f "$STATE/forward-policy" "$STATE/ip-forward"
+}
+
 stop() {
   [ -f "$PIDFILE" ] || return 0
   local pid
@@ -106,12 +137,24 @@ stop() {
   kill -0 "$pid" 2>/dev/null || return 0
   say "stopping the dockerd started here (pid $pid)"
   kill -TERM "$pid" 2>/dev/null || true
+  local stopped=0
   for _ in $(seq 1 60); do
-    kill -0 "$pid" 2>/dev/null || { say "dockerd stopped"; return 0; }
+    kill -0 "$pid" 2>/dev/null || { stopped=1; break; }
     sleep 0.5
   done
-  say "dockerd did not stop within 30 s; killing it"
-  kill -KILL "$pid" 2>/dev/null || true
+  if [ "$stopped" = 0 ]; then
+    say "dockerd did not stop within 30 s; killing it"
+    kill -KILL "$pid" 2>/dev/null || true
+    sleep 1
+  fi
+  if [ -f "$STATE/remove-bridge" ] && ip link show docker0 >/dev/null 2>&1; then
+    ip link delete docker0 2>/dev/null || say "could not remove the bridge docker0"
+  fi
+  if [ -f "$STATE/remove-iptables" ]; then
+    remove_iptables
+  fi
+  rm -f "$STATE/remove-bridge" "$STATE/remove-iptables"
+  say "dockerd stopped; its bridge and iptables rules removed where it made them"
 }
 
 case "${1:-}" in
