@@ -125,8 +125,9 @@ class Mapper:
         return self.grid.spec
 
     # ---- updates --------------------------------------------------------------------------------
-    def add_geometry(self, fd: FrameData) -> dict[str, float]:
-        """Obstacles, explored area and walls from one frame; returns stage timings in ms."""
+    def add_geometry(self, fd: FrameData, walls: bool = True) -> dict[str, float]:
+        """Obstacles, explored area and (``walls``) walls from one frame; returns stage timings in ms.
+        ``walls=False`` leaves the frame's walls to a later :meth:`add_walls`."""
         p = self.params
         self.pose = fd.frame.pose
         cam_xy = (float(fd.T[0, 3]), float(fd.T[1, 3]))
@@ -134,6 +135,17 @@ class Mapper:
         sel = fd.subset(p.depth_stride_px)
         self.obstacles.update(fd.points[sel], fd.columns[sel], cam_xy)
         t_obs = _ms(t0)
+        self.frames += 1
+        self.version += 1
+        out = {"obstacle_ms": t_obs}
+        if walls:
+            out["walls_ms"] = self.add_walls(fd)
+        return out
+
+    def add_walls(self, fd: FrameData) -> float:
+        """The frame's wall planes into the wall layer (RANSAC, unless the frame shows too little new
+        surface); returns the ms it took."""
+        p = self.params
         t0 = time.perf_counter()
         wsel = fd.subset(p.wall_stride_px)
         gated = gate_wall_points(fd.points[wsel], fd.cam_depth_m[wsel], p.wall_range_min_m, p.wall_range_max_m,
@@ -143,20 +155,18 @@ class Mapper:
         # wall (RANSAC over them found what there is); the work goes to frames that see new surface.
         if self.wall_runs and self.walls.novel_points(pts) < p.wall_skip_novel_below:
             self.wall_skips += 1
-        else:
-            planes = find_wall_planes(
-                pts, voxel_m=p.wall_voxel_m, inlier_m=p.wall_inlier_m, min_inliers=p.wall_min_inliers,
-                max_iterations=p.wall_max_iterations, max_abs_nz=p.wall_max_abs_nz, max_planes=p.wall_max_planes,
-                max_attempts=p.wall_max_attempts, min_height_m=p.wall_min_height_m,
-                min_length_m=p.wall_min_length_m, min_column_m=p.wall_min_column_m, seed=fd.frame.step,
-                voxelled=True)
-            self.walls.add(planes)
-            self.walls.mark_examined(pts)
-            self.wall_runs += 1
-        t_walls = _ms(t0)
-        self.frames += 1
+            return _ms(t0)
+        planes = find_wall_planes(
+            pts, voxel_m=p.wall_voxel_m, inlier_m=p.wall_inlier_m, min_inliers=p.wall_min_inliers,
+            max_iterations=p.wall_max_iterations, max_abs_nz=p.wall_max_abs_nz, max_planes=p.wall_max_planes,
+            max_attempts=p.wall_max_attempts, min_height_m=p.wall_min_height_m,
+            min_length_m=p.wall_min_length_m, min_column_m=p.wall_min_column_m, seed=fd.frame.step,
+            voxelled=True)
+        self.walls.add(planes)
+        self.walls.mark_examined(pts)
+        self.wall_runs += 1
         self.version += 1
-        return {"obstacle_ms": t_obs, "walls_ms": t_walls}
+        return _ms(t0)
 
     def add_semantics(self, fd: FrameData, dets: Detections, arrays: dict[str, np.ndarray],
                       all_confirmed: bool = False) -> dict[str, float]:

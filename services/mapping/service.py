@@ -102,6 +102,7 @@ class MappingService:
             with self.locks.setdefault(robot, threading.Lock()):
                 outs = self.session(robot).on_frame(r.msg, r.arrays)
             self._publish_states(robot, outs, t0)
+        self._settle(robot, outs)
 
     def _on_detections(self, r) -> None:
         robot = self._robot(r.key)
@@ -112,6 +113,15 @@ class MappingService:
             with self.locks.setdefault(robot, threading.Lock()):
                 outs = self.session(robot).on_detections(r.msg, r.arrays)
             self._publish_states(robot, outs, t0)
+        self._settle(robot, outs)
+
+    def _settle(self, robot: str, outs: list) -> None:
+        """After a map state went out, the deferred wall fit of its frame (while the planner decides)."""
+        if not outs:
+            return
+        with measure("mapping", "walls"):
+            with self.locks[robot]:
+                self.session(robot).settle()
 
     def _publish_states(self, robot: str, outs: list, t0: float) -> None:
         for msg, arrays in outs:

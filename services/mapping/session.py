@@ -50,6 +50,8 @@ class RobotSession:
         self.last_seen_s = time.monotonic()
         self.last_timings_ms: dict[str, float] = {}
         self.last_state: Output | None = None      # the newest map state, sent again on a repeated frame
+        self.walls_due: FrameData | None = None    # a frame whose walls wait for settle() (defer_walls)
+        self.last_walls_ms = 0.0
 
     # ---- episodes -------------------------------------------------------------------------------
     def _drop(self, reason: str, why: str = "") -> list[Output]:
@@ -67,6 +69,7 @@ class RobotSession:
         self.pending.clear()
         self.geo_step = self.sem_step = -1
         self.last_state = None
+        self.walls_due = None
         if self.goal is not None and self.goal.episode_id != episode_id:
             self.goal = None
 
@@ -120,11 +123,15 @@ class RobotSession:
             fd = prepare_frame(frame, arrays, self.params)
         except (CodecError, ValueError) as exc:
             return self._drop("bad_frame", str(exc))
+        self.settle()       # an earlier frame's walls first: the layers stay in frame order
         if self.mapper is None:
             self.mapper = Mapper(self.params, frame.pose.x_m, frame.pose.y_m)
         t0 = time.perf_counter()
-        timings = self.mapper.add_geometry(fd)
+        timings = self.mapper.add_geometry(fd, walls=not self.params.defer_walls)
         timings["geometry_ms"] = (time.perf_counter() - t0) * 1000.0
+        if self.params.defer_walls:
+            self.walls_due = fd
+            timings["walls_ms"] = self.last_walls_ms    # the previous frame's, fitted after its state
         self.geo_step = frame.step
         self.frames[frame.step] = (fd, timings)
         while len(self.frames) > self.pending_steps:
@@ -156,6 +163,14 @@ class RobotSession:
             s, _ = self.pending.popitem(last=False)
             self._drop("unmatched", f"detections {s} without a frame")
         return []
+
+    def settle(self) -> float:
+        """Fit the walls of a frame whose map state has been sent (``defer_walls``); the ms it took."""
+        fd, self.walls_due = self.walls_due, None
+        if fd is None or self.mapper is None:
+            return 0.0
+        self.last_walls_ms = self.mapper.add_walls(fd)
+        return self.last_walls_ms
 
     def _semantics(self, dets: Detections, arrays: dict[str, np.ndarray]) -> list[Output]:
         assert self.mapper is not None

@@ -54,6 +54,9 @@ class MapParams(BaseSettings):
                                      "(the line where a plane cuts the ceiling) are not wall, m")
     wall_min_length_m: float = Field(default=0.3, ge=0, description="Planes shorter along the floor are dropped, m")
     wall_min_hits: int = Field(default=1, ge=1, description="Frames that must see a wall cell")
+    defer_walls: bool = Field(default=True, description="Fit a frame's walls after its map state is sent "
+                              "(while the planner decides and the simulator renders), so map state t has the "
+                              "walls of frames up to t-1: the wall fit leaves the step's critical path")
     wall_skip_novel_below: int = Field(default=100, ge=0, description="Skip a frame's RANSAC when fewer of its "
                                        "voxelled wall points than this fall where no earlier run looked (or "
                                        "below a known wall's lowest point): 100 points of 4 cm voxels are "

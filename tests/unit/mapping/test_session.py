@@ -149,3 +149,28 @@ def test_the_current_frame_again_sends_its_map_state_again(views):
     assert again == first and s.drops["duplicate"] == 1
     s.on_frame(*views[1][:2])                              # frame 1 seen, its map state not made yet
     assert s.on_frame(*views[1][:2]) == [] and s.drops["duplicate"] == 2
+
+
+def test_deferred_walls_land_after_their_state_and_end_up_the_same(views):
+    def run(defer: bool) -> tuple[RobotSession, list[int]]:
+        s = RobotSession("r0", MapParams(depth_stride_px=1, wall_stride_px=1, wall_min_inliers=100,
+                                         defer_walls=defer), pending_steps=4)
+        s.on_goal(_goal())
+        fitted = []
+        for fr, arrs, dets, darrs in views:
+            s.on_frame(fr, arrs)
+            assert len(s.on_detections(dets, darrs)) == 1
+            fitted.append(s.mapper.wall_runs + s.mapper.wall_skips)   # frames whose walls are in the state
+            s.settle()
+        return s, fitted
+
+    deferred, fitted_deferred = run(True)
+    direct, fitted_direct = run(False)
+    n = len(views)
+    assert fitted_direct == list(range(1, n + 1))
+    assert fitted_deferred == list(range(0, n))          # state t carries the walls of frames up to t-1
+    # The same frames through the same fits: the layers agree but for a cell or two (open3d's RANSAC runs
+    # its iterations on OpenMP threads; the fit of one frame can move a boundary cell).
+    walls_d, walls_n = deferred.mapper.walls.hits > 0, direct.mapper.walls.hits > 0
+    assert np.count_nonzero(walls_d != walls_n) <= max(3, 0.01 * np.count_nonzero(walls_n))
+    assert deferred.settle() == 0.0                      # nothing left to fit
