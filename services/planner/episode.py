@@ -11,6 +11,7 @@ follows the target category alone, no override, stop at the first confirmed dete
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 
@@ -126,8 +127,6 @@ class EpisodeRunner:
         (navigable, explored, grid), the blocked marks nor the agent's planning cell changed (a turn in
         place that revealed nothing: about a quarter of the steps), since the fast-marching pass is the
         planner's largest cost."""
-        import hashlib
-
         nav, explored = arrays["navigable"], arrays.get("explored")
         h = hashlib.blake2b(digest_size=16)
         h.update(repr((grid, self.stuck.blocked_xy, nav.shape, None if explored is None else explored.shape)).encode())
