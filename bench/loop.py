@@ -184,25 +184,18 @@ class Robots:
 
 def window_figures(steps: dict, t_a: float, t_b: float, robots: int) -> dict[str, Any]:
     """Steps per second and step latency from the probe's records inside ``[t_a, t_b]`` (wall clock)."""
+    from bench.report_probe import latency_samples
+
     per_robot: dict[str, int] = {}
-    step_ms: list[float] = []
-    by_ep: dict[tuple[str, str], dict[int, Any]] = {}
-    for (robot, ep, step), rec in steps.items():
-        by_ep.setdefault((robot, ep), {})[step] = rec
+    for (robot, _ep, _step), rec in steps.items():
         st = rec.stamps.get("action")
         if st is not None and t_a <= st <= t_b:
             per_robot[robot.split("-")[0]] = per_robot.get(robot.split("-")[0], 0) + 1
-    for recs in by_ep.values():
-        for step, rec in recs.items():
-            nxt = recs.get(step + 1)
-            f0 = rec.stamps.get("frame")
-            if nxt is not None and f0 is not None and "frame" in nxt.stamps and t_a <= f0 <= t_b:
-                step_ms.append((nxt.stamps["frame"] - f0) * 1000.0)
-    from bench.report_probe import latency_samples
-
     inside = {k: v for k, v in steps.items() if t_a <= v.stamps.get("frame", 0.0) <= t_b}
+    samples = latency_samples(inside)
+    step_ms = samples.get("loop", {}).get("whole step (frame -> next frame)", [])
     stages = {group: {name: percentile(vals, 50) for name, vals in sorted(rows.items())}
-              for group, rows in latency_samples(inside).items()}
+              for group, rows in samples.items()}
     total = sum(per_robot.values())
     span = max(t_b - t_a, 1e-9)
     return {"steps": total, "window_s": round(span, 2), "steps_per_s": round(total / span, 2),

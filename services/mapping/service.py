@@ -117,7 +117,7 @@ class MappingService:
 
     def _settle(self, robot: str, outs: list) -> None:
         """After a map state went out, the deferred wall fit of its frame (while the planner decides)."""
-        if not outs:
+        if not outs or self.session(robot).walls_due is None:
             return
         with measure("mapping", "walls"):
             with self.locks[robot]:
