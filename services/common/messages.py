@@ -265,7 +265,10 @@ class ActiveGoal(Message):
     """The goal a robot is pursuing, as published on ``cnav/{robot}/goal`` (BLOCK, reliable)."""
 
     goal_id: Name
-    episode_id: Name
+    episode_id: Name | None = Field(default=None, description=(
+        "The episode the goal acts in. None: not bound yet (a goal posted without one): perception and "
+        "mapping serve whatever episode the robot's frames name until the planner binds it to the first "
+        "episode it sees running and publishes the goal again with that id"))
     robot: Name
     parsed: ParsedGoal
     options: PlannerOptions = Field(default_factory=PlannerOptions)

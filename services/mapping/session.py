@@ -2,8 +2,8 @@
 
 Rules (docs/step-loop.md):
 
-* A frame of a new episode id resets the robot's maps (so does a goal of a new episode). Messages of an
-  episode that already ended are stale and dropped.
+* A frame of a new episode id resets the robot's maps (so does a goal of a new episode; a goal bound to no
+  episode yet resets nothing). Messages of an episode that already ended are stale and dropped.
 * Geometry (obstacles, explored, walls) is built from every frame as soon as it arrives, even before a
   goal exists; instances and the value map need that frame's detections.
 * Step ``t`` is mapped semantically, and ``MapState(t)`` produced, only when both ``Frame(t)`` and
@@ -70,7 +70,7 @@ class RobotSession:
         self.geo_step = self.sem_step = -1
         self.last_state = None
         self.walls_due = None
-        if self.goal is not None and self.goal.episode_id != episode_id:
+        if self.goal is not None and self.goal.episode_id not in (None, episode_id):
             self.goal = None
 
     def _current_or_new(self, episode_id: str) -> bool:
@@ -85,12 +85,15 @@ class RobotSession:
     @property
     def all_confirmed(self) -> bool:
         """Category verification switched off for this goal: every detection counts as confirmed."""
-        return bool(self.goal is not None and self.goal.episode_id == self.episode_id
+        return bool(self.goal is not None and self.goal.episode_id in (None, self.episode_id)
                     and not self.goal.options.verify_category)
 
     # ---- inputs ---------------------------------------------------------------------------------
     def on_goal(self, goal: ActiveGoal) -> None:
         self.last_seen_s = time.monotonic()
+        if goal.episode_id is None:         # not bound yet: it follows the robot's frames, resets nothing
+            self.goal = goal if goal.active else None
+            return
         if not self._current_or_new(goal.episode_id):
             self._drop("stale_episode", f"goal of ended episode {goal.episode_id}")
             return

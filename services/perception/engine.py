@@ -181,7 +181,7 @@ class PerceptionEngine:
         with self._lock:
             for robot, st in self._robots.items():
                 p, goal = st.pending, st.goal
-                if p is None or goal is None or goal.episode_id != p.frame.episode_id:
+                if p is None or goal is None or not goal.serves(p.frame.episode_id):
                     continue
                 if self.backend.uses_truth:
                     t = st.truths.pop((p.frame.episode_id, p.frame.step), None)

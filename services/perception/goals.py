@@ -35,8 +35,12 @@ class GoalSpec:
     ``caption``: the text whose dense per-pixel similarity feeds the value map (:func:`similarity_caption`).
     """
 
+    def serves(self, episode_id: str) -> bool:
+        """Whether a frame of ``episode_id`` is this goal's work (an unbound goal takes any episode)."""
+        return self.episode_id is None or self.episode_id == episode_id
+
     goal_id: str
-    episode_id: str
+    episode_id: str | None     # None: not bound yet, serve the robot's frames of any episode
     target: str
     prompts: tuple[str, ...]
     caption: str

@@ -27,7 +27,7 @@ import logging
 import threading
 import time
 import uuid
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
@@ -109,8 +109,8 @@ class GoalCreate(BaseModel):
     extrinsic_text: StrictStr | None = Field(default=None, max_length=2000)
     robot: StrictStr | None = Field(default=None, description="Robot namespace; the service default if absent")
     episode_id: StrictStr | None = Field(default=None, min_length=1, max_length=128,
-                                         description="Act only on map states of this episode (absent: adopt the "
-                                                     "first one that arrives)")
+                                         description="Act only on map states of this episode (absent: the robot's "
+                                                     "current episode, or the next one it starts)")
     options: OptionsIn | None = None
     parsed: ParsedGoal | None = Field(default=None, description="A ready structured goal: skips the parser")
     replace: bool = Field(default=False, description="Replace a goal the robot is running (else 409)")
@@ -294,12 +294,15 @@ class Planner:
         self.cfg = settings.episode_config()
         self.goals: OrderedDict[str, GoalRecord] = OrderedDict()
         self.active: dict[str, GoalRecord] = {}          # robot -> running goal
+        # robot -> episodes whose result the simulator reported: an unbound goal must not adopt one of them
+        # from a map state that was late or sent again (only a fresh step 0, a re-run, brings one back).
+        self.ended: dict[str, deque[str]] = {}
         self.lock = threading.RLock()
         self._pubs: dict[tuple[str, str], Publisher] = {}
         self.counts: dict[str, int] = {"map_states": 0, "actions": 0, "dropped_no_goal": 0,
                                        "dropped_other_episode": 0, "dropped_late": 0, "vqa": 0,
                                        "vqa_failed": 0, "results": 0, "dropped_degraded": 0,
-                                       "degraded_spells": 0, "map_restarts": 0}
+                                       "degraded_spells": 0, "map_restarts": 0, "dropped_ended_episode": 0}
         self.liveness = ServiceLiveness(settings.required_services, settings.liveness_per_robot)
         self.alive = bus.watch_alive(all_alive())
         self.states = bus.subscribe(all_robots("map/state"), MapState, maxsize=256)
@@ -324,7 +327,7 @@ class Planner:
         pub = self._pub(rec.robot, "goal")
         if wait and not pub.matched:
             pub.wait_matched(self.settings.goal_match_timeout_s)
-        msg = ActiveGoal(goal_id=rec.goal_id, episode_id=rec.episode_id or rec.goal_id, robot=rec.robot,
+        msg = ActiveGoal(goal_id=rec.goal_id, episode_id=rec.episode_id, robot=rec.robot,
                          parsed=goal_for_mode(rec.parsed, rec.options), options=rec.options, active=active)
         pub.put(msg)
         rec.published_s = time.monotonic()
@@ -535,8 +538,8 @@ class Planner:
             DROPPED.labels("no_goal").inc()
             return None
         with rec.lock:
-            if rec.episode_id is None:
-                rec.episode_id = state.episode_id       # adopt the robot's episode
+            if rec.episode_id is None and not self._bind(rec, state):
+                return None
             if state.episode_id != rec.episode_id:
                 self.counts["dropped_other_episode"] += 1
                 DROPPED.labels("other_episode").inc()
@@ -579,6 +582,26 @@ class Planner:
                 self.publish_status(rec, state.step)
             return action
 
+    def _bind(self, rec: GoalRecord, state: MapState) -> bool:
+        """Bind a goal posted without an episode to the one this map state is of, and tell perception and
+        mapping, which serve an unbound goal's robot in any episode, to keep to it. False (the state is
+        dropped) when that episode has ended: a late or repeated state of a finished run. The caller holds
+        ``rec.lock``."""
+        ended = self.ended.get(rec.robot, ())
+        if state.episode_id in ended:
+            if state.step > 0:
+                self.counts["dropped_ended_episode"] += 1
+                DROPPED.labels("ended_episode").inc()
+                return False
+            ended.remove(state.episode_id)          # a fresh first step: the episode runs again
+        rec.episode_id = state.episode_id
+        log.info("goal %s on %s bound to episode %s", rec.goal_id, rec.robot, rec.episode_id)
+        try:
+            self.publish_goal(rec, wait=False)
+        except (BusError, CodecError) as exc:
+            log.warning("could not announce goal %s bound to %s: %s", rec.goal_id, rec.episode_id, exc)
+        return True
+
     def _drain_results(self) -> None:
         while True:
             got = self.results.get_nowait()
@@ -586,6 +609,9 @@ class Planner:
                 return
             self.counts["results"] += 1
             res = got.msg
+            ended = self.ended.setdefault(res.robot, deque(maxlen=64))
+            if res.episode_id not in ended:
+                ended.append(res.episode_id)
             rec = self.active.get(res.robot)
             if rec is None or rec.episode_id != res.episode_id:
                 continue

@@ -237,6 +237,39 @@ def test_verifies_with_vqa_approaches_and_stops(stack) -> None:
     assert body["state"] == "succeeded" and body["result"]["outcome"] == "success"
 
 
+def _result(robot: str, ep: str) -> m.EpisodeResult:
+    return m.EpisodeResult(episode_id=ep, robot=robot, success=False, spl=0.0, outcome="time-out", steps=3,
+                           path_length_m=1.0, geodesic_start_m=2.7, final_distance_m=2.0, success_radius_m=0.25,
+                           max_steps=500)
+
+
+def test_a_goal_without_episode_binds_to_the_robots_episode_and_not_to_an_ended_one(stack) -> None:
+    """The README's flow: no episode id in the goal. It goes out unbound (perception and mapping then serve
+    the robot's frames of any episode), binds to the first running episode whose map state arrives, and is
+    announced again bound. A map state of an episode the simulator reported ended (late, or sent again) does
+    not bind it; a fresh first step of that episode (a re-run) does."""
+    http, bus, _ = stack
+    r = Robot(bus, "r3")
+    assert r.result.wait_matched(5.0)
+    results = http.get("/status").json()["counts"]["results"]
+    r.result.put(_result("r3", "ep-done"))
+    eventually(lambda: http.get("/status").json()["counts"]["results"] == results + 1, "the ended episode's result")
+    gid = http.post("/goals", json={"parsed": GOAL.model_dump(mode="json"), "robot": "r3"}).json()["goal_id"]
+    first = r.goal.get(timeout_s=5.0)
+    assert first is not None and first.msg.goal_id == gid and first.msg.episode_id is None
+    r.send_dropped(http, state("r3", "ep-done", 4, 1.0, 2.0, 0.0), "dropped_ended_episode")
+    assert http.get(f"/goals/{gid}").json()["episode_id"] is None
+    a0 = r.send(state("r3", "ep-done", 0, 1.0, 2.0, 0.0))          # the ended episode started again
+    assert a0 is not None and a0.goal_id == gid and a0.episode_id == "ep-done"
+    bound = received_until(r.goal, lambda got: any(g.episode_id == "ep-done" for g in got), "the bound goal")
+    assert bound[-1].goal_id == gid and bound[-1].active
+    r.send_dropped(http, state("r3", "ep-next", 0, 1.0, 2.0, 0.0), "dropped_other_episode")
+    # Goal first, then a new episode: the first state of any episode not known to have ended binds it.
+    gid2 = http.post("/goals?replace=true", json={"parsed": GOAL.model_dump(mode="json"), "robot": "r3"}).json()["goal_id"]
+    a = r.send(state("r3", "ep-new", 0, 1.0, 2.0, 0.0))
+    assert a is not None and a.goal_id == gid2 and http.get(f"/goals/{gid2}").json()["episode_id"] == "ep-new"
+
+
 def test_token_guards_mutating_routes() -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

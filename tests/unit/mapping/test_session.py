@@ -31,7 +31,7 @@ def _session() -> RobotSession:
     return RobotSession("r0", MapParams(depth_stride_px=1, wall_stride_px=1, wall_min_inliers=100), pending_steps=4)
 
 
-def _goal(episode: str = "ep", verify: bool = True) -> ActiveGoal:
+def _goal(episode: str | None = "ep", verify: bool = True) -> ActiveGoal:
     return ActiveGoal(goal_id="g", episode_id=episode, robot="r0",
                       parsed=ParsedGoal(target="bed", caption="the bed"),
                       options=PlannerOptions(verify_category=verify))
@@ -84,6 +84,22 @@ def test_new_episode_resets_and_old_one_is_stale(views):
     s.on_frame(fr2, views[1][1])
     assert s.episode_id == "ep2" and s.goal is None and s.sem_step == -1
     assert s.on_frame(*views[2][:2]) == [] and s.drops["stale_episode"] == 1
+
+
+def test_a_goal_bound_to_no_episode_follows_the_frames(views):
+    """A goal posted without an episode id reaches mapping unbound: it must neither reset the map (a bound
+    goal of an unknown episode would start that episode) nor be dropped when the robot's episode changes."""
+    s = _session()
+    s.on_frame(*views[0][:2])
+    s.on_goal(_goal(None, verify=False))
+    assert s.episode_id == "ep" and s.geo_step == 0 and s.goal is not None
+    assert s.all_confirmed                                # the goal's options apply to the current episode
+    assert len(s.on_detections(*views[0][2:])) == 1
+    fr2 = views[1][0].model_copy(update={"episode_id": "ep2", "step": 0})
+    s.on_frame(fr2, views[1][1])
+    assert s.episode_id == "ep2" and s.goal is not None and s.all_confirmed
+    s.on_goal(_goal("ep2"))                               # the planner bound it: the map is kept
+    assert s.episode_id == "ep2" and s.geo_step == 0 and s.drops["stale_episode"] == 0
 
 
 def test_bad_input_is_dropped_and_counted(views):

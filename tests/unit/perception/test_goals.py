@@ -84,3 +84,27 @@ def test_perception_publishes_the_ablations_caption_and_its_similarity(sim_backe
     on_dresser = {p: float(sim[scene.ids == 1].mean()) for p, (_, sim) in out.items()}
     assert on_dresser["category"] > on_dresser["intrinsic"]
     assert not np.array_equal(out["caption"][1], out["category"][1])
+
+
+def test_an_unbound_goal_serves_any_episode_and_a_bound_one_only_its_own(sim_backend) -> None:
+    """A goal posted without an episode id is published unbound: perception must work on the robot's
+    frame of whatever episode it is in (else nothing reaches the planner that could bind the goal); once
+    bound, a frame of another episode is not its work."""
+    scene = make_scene([("dresser", "white", (60, 150, 300, 400))])
+    h, w = scene.ids.shape
+    cam = CameraInfo(width_px=w, height_px=h, fx_px=300.0, fy_px=300.0, cx_px=w / 2, cy_px=h / 2)
+
+    def served(goal_episode: str | None, frame_episode: str) -> int:
+        eng = PerceptionEngine(sim_backend(), Settings())
+        eng.on_frame("r0", Frame(episode_id=frame_episode, step=0, robot="r0", camera=cam,
+                                 pose=Pose2D(x_m=0, y_m=0, yaw_rad=0), T_world_cam=camera_pose(0, 0, 0, 0.88).tolist(),
+                                 camera_height_m=0.88),
+                     {"rgb": scene.rgb, "depth": np.full((h, w), 1500, np.uint16)})
+        eng.on_truth("r0", SimTruth(episode_id=frame_episode, step=0, robot="r0", objects=scene.objects),
+                     {"instance_ids": scene.ids})
+        eng.on_goal("r0", active(DRESSER).model_copy(update={"episode_id": goal_episode}))
+        return len(eng.step())
+
+    assert served(None, "ep7") == 1
+    assert served("ep7", "ep7") == 1
+    assert served("ep0", "ep7") == 0
