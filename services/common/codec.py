@@ -10,6 +10,12 @@ bytes, no size prefix: the size follows from dtype and shape), ``zlib`` (deflate
 ``png`` (lossless; uint8/uint16 images) or ``jpeg`` (lossy; uint8 RGB). Every decode checks the magic,
 lengths, dtype and shape against the message's ``ARRAYS`` table and validates the header model, and
 raises :class:`CodecError` with a one-line reason on any mismatch.
+
+Nothing is allocated for an array before its cost is known to fit the header: an ``lz4`` or ``zlib`` blob
+too short to inflate to the declared size (beyond the format's best ratio) and a ``png`` or ``jpeg``
+whose own header (IHDR; SOFn) names other dimensions than the declared shape are refused unread, so a
+small payload cannot make a receiver inflate a huge one (a 0.42 MB PNG of 12000x12000 black pixels cost
+840 MB and 3 s of CPU in ``cv2.imdecode`` before its shape was compared).
 """
 
 from __future__ import annotations
@@ -34,6 +40,13 @@ MAX_ARRAY_ELEMENTS = 64 * 1024 * 1024
 Encoding = Literal["raw", "lz4", "zlib", "png", "jpeg"]
 ENCODINGS: tuple[str, ...] = ("raw", "lz4", "zlib", "png", "jpeg")
 M = TypeVar("M", bound=Message)
+
+# The most a byte of compressed data can expand to: LZ4 blocks (a match length of 255 per extra byte) and
+# deflate (258 bytes per 2-bit code, about 1032:1). A blob shorter than declared/ratio is not that array.
+_MAX_RATIO = {"lz4": 255, "zlib": 1032}
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+# JPEG start-of-frame markers (baseline, progressive, lossless, arithmetic): the ones holding the size.
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 
 _ALLOWED_DTYPES = {"uint8", "bool", "uint16", "int16", "int32", "float16", "float32", "float64", "int64"}
 
@@ -75,6 +88,9 @@ def _decode_array(blob: memoryview, meta: dict[str, Any]) -> np.ndarray:
     enc = meta["encoding"]
     if enc in ("raw", "zlib", "lz4"):
         expected = int(np.prod(shape)) * dtype.itemsize
+        if enc in _MAX_RATIO and expected > _MAX_RATIO[enc] * len(blob) + 64:
+            raise CodecError(f"array {meta['name']!r}: {len(blob)} bytes of {enc} cannot inflate to the "
+                             f"{expected} bytes of {shape} {dtype}")
         if enc == "lz4":
             raw: bytes | bytearray | memoryview = _lz4_inflate(blob, expected)
         else:
@@ -88,6 +104,10 @@ def _decode_array(blob: memoryview, meta: dict[str, Any]) -> np.ndarray:
     if enc in ("png", "jpeg"):
         import cv2
 
+        h_w = image_size_px(blob, enc)
+        if h_w != shape[:2]:
+            raise CodecError(f"array {meta['name']!r}: the {enc} is {h_w[0]}x{h_w[1]} px (height x width), "
+                             f"the header says {shape[0]}x{shape[1]}")
         img = cv2.imdecode(np.frombuffer(blob, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise CodecError(f"array {meta['name']!r}: corrupt {enc} data")
@@ -98,6 +118,43 @@ def _decode_array(blob: memoryview, meta: dict[str, Any]) -> np.ndarray:
                              f"header says {dtype} {shape}")
         return np.ascontiguousarray(img)
     raise CodecError(f"array {meta['name']!r}: unknown encoding {enc!r}")
+
+
+def image_size_px(blob: bytes | memoryview, enc: str) -> tuple[int, int]:
+    """(height, width) in pixels that a PNG or JPEG says of itself, read from its header (PNG IHDR, JPEG
+    SOFn) without decoding; :class:`CodecError` when the header is missing or malformed."""
+    data = memoryview(blob)
+    if enc == "png":
+        # signature, then the IHDR chunk first: length (4), b"IHDR", width (4), height (4), big-endian
+        if len(data) < 24 or bytes(data[:8]) != _PNG_MAGIC or bytes(data[12:16]) != b"IHDR":
+            raise CodecError("corrupt png data: no IHDR header")
+        width, height = struct.unpack_from(">II", data, 16)
+        return int(height), int(width)
+    if enc == "jpeg":
+        if len(data) < 4 or data[0] != 0xFF or data[1] != 0xD8:
+            raise CodecError("corrupt jpeg data: no SOI marker")
+        i = 2
+        while i + 4 <= len(data):
+            if data[i] != 0xFF:
+                raise CodecError(f"corrupt jpeg data: no marker at byte {i}")
+            marker = data[i + 1]
+            if marker == 0xFF:                       # fill byte before a marker
+                i += 1
+                continue
+            if marker in (0x01, *range(0xD0, 0xD8)):  # markers without a length
+                i += 2
+                continue
+            if marker in (0xD9, 0xDA):               # end of image, start of scan: no frame header before
+                break
+            (length,) = struct.unpack_from(">H", data, i + 2)
+            if marker in _JPEG_SOF:
+                if i + 9 > len(data) or length < 8:
+                    raise CodecError("corrupt jpeg data: short frame header")
+                height, width = struct.unpack_from(">HH", data, i + 5)
+                return int(height), int(width)
+            i += 2 + length
+        raise CodecError("corrupt jpeg data: no frame header (SOFn) before the scan")
+    raise CodecError(f"{enc} is not an image encoding")
 
 
 def _lz4_inflate(blob: memoryview, size: int) -> bytearray:
