@@ -1,4 +1,5 @@
-"""Suite-wide rule: under ``CI`` (set and not ``0``/``false``) a skipped test is a failed test.
+"""Suite-wide rule: under ``CI`` (set and not ``0``/``false``) a skipped test is a failed test, and so are an
+``xfail`` test and a module skipped at collection time.
 
 The only skips left in this suite are for things ``make test`` (dev dependencies, llama-cpp-python and the
 SmolLM2 GGUF) or ``.ci/run`` (Debian's chromium) installs, and the multihost test where network namespaces
@@ -34,6 +35,23 @@ def _fail_skip(report: pytest.TestReport) -> None:
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> object:
     outcome = yield
     report = outcome.get_result()
-    if _ci() and report.skipped and not hasattr(report, "wasxfail"):
+    if not _ci():
+        return
+    if hasattr(report, "wasxfail"):
+        # An expected failure (xfailed, or xpassed) hides a test just as a skip does.
+        report.outcome = "failed"
+        report.longrepr = (f"xfail under CI={os.environ.get('CI')!r}, which is a failure there: "
+                           f"{report.wasxfail or 'no reason given'}")
+    elif report.skipped:
+        _fail_skip(report)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> object:
+    """A module skipped while it is collected (``pytest.skip(allow_module_level=True)``, a module-level
+    ``importorskip``) never reaches the run-time hook above: under ``CI`` it fails here."""
+    outcome = yield
+    report = outcome.get_result()
+    if _ci() and report.skipped:
         _fail_skip(report)
 
