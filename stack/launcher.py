@@ -7,7 +7,11 @@ SIGKILL after a grace period. A detached stack is described by ``RUN_DIR/stack.j
 ``CNAV_PERCEPTION_REPLICAS``): processes ``perception``, ``perception-1``, ... that share the fleet by
 liveliness (docs/reliability.md, "Perception replicas"). While attached (``watch``, in the main thread) or from a background thread
 (``supervise``, for callers such as ``contextnav run`` that do their own work meanwhile), a service that
-dies is restarted with bounded retries and exponential back-off, and the reason is logged.
+dies is restarted with bounded retries and exponential back-off, and the reason is logged. So is one that
+hangs (a SIGSTOPped process, a stuck GPU call: its own threads stop too, so only something outside it can
+notice): a service whose ``GET /health`` has given no answer at all (any status is an answer) for
+``hang_restart_s`` (``CNAV_HANG_RESTART_S``, default 30 s, 0 = off) is killed and restarted. The router
+has no HTTP face and a stopped one still accepts TCP connections, so it is watched for exits only.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ from stack.profiles import PROFILE_ENV, PROFILES
 log = logging.getLogger("stack.launcher")
 
 START_ORDER: tuple[str, ...] = ("sim", "llm_parser", "perception", "mapping", "planner")
+HANG_ENV = "CNAV_HANG_RESTART_S"
+DEFAULT_HANG_RESTART_S = 30.0
 ENV_PREFIX = {"sim": "SIM", "llm_parser": "LLM_PARSER", "perception": "PERCEPTION", "mapping": "MAPPING",
               "planner": "PLANNER"}
 
@@ -142,10 +148,13 @@ class Launcher:
     def __init__(self, run_dir: str | Path = "run", zenoh_port: int = DEFAULT_ZENOH_PORT,
                  ports: dict[str, int] | None = None, services: tuple[str, ...] = START_ORDER,
                  extra_env: dict[str, str] | None = None, health_timeout_s: float = 120.0,
-                 max_restarts: int = 3, profile: str | None = None, perception_replicas: int | None = None):
+                 max_restarts: int = 3, profile: str | None = None, perception_replicas: int | None = None,
+                 hang_restart_s: float | None = None):
         """``profile``: the perception profile (:data:`PROFILES`) every service is started with, as
         :data:`PROFILE_ENV`; None leaves that variable as the environment has it (the services' own
-        default when unset). ``perception_replicas``: perception processes (liveliness-assigned robots)."""
+        default when unset). ``perception_replicas``: perception processes (liveliness-assigned robots).
+        ``hang_restart_s``: restart a service whose /health has not answered for this long, s (None:
+        :data:`HANG_ENV` or :data:`DEFAULT_HANG_RESTART_S`; 0: never)."""
         self.run_dir = Path(run_dir).resolve()
         self.zenoh_port = zenoh_port
         self.ports = {**DEFAULT_PORTS, **(ports or {})}
@@ -162,6 +171,9 @@ class Launcher:
         self.health_timeout_s = health_timeout_s
         self.max_restarts = max_restarts
         self.replicas = _replica_count(perception_replicas)
+        self.hang_restart_s = _hang_restart_s(hang_restart_s)
+        self._answered: dict[str, float] = {}     # process name -> monotonic time of its last /health answer
+        self._polled: dict[str, float] = {}
         # Replica 0 keeps the name and port "perception" (URLs of tools that talk to perception);
         # the others get free ports, recorded in stack.json like every process.
         self._replica_of: dict[str, tuple[str, int]] = {}
@@ -311,14 +323,40 @@ class Launcher:
                 signal.signal(s, h)
 
     def _check_once(self) -> None:
-        """Restart every service that has exited (one pass)."""
+        """Restart every service that has exited or hangs (one pass)."""
         for proc in list(self.stack.procs):
             if self._halt.is_set():
                 return
             popen = self._popen.get(proc.name)
-            if popen is None or popen.poll() is None or proc.name in self._given_up:
+            if popen is None or proc.name in self._given_up:
                 continue
-            self.restart(proc, f"exited with code {popen.returncode}")
+            if popen.poll() is not None:
+                self.restart(proc, f"exited with code {popen.returncode}")
+            elif (silent_s := self._silent_s(proc)) is not None:
+                _signal_group(proc.pid, signal.SIGKILL)
+                try:
+                    popen.wait(timeout=10.0)
+                except subprocess.TimeoutExpired:
+                    log.error("%s (pid %d) did not die on SIGKILL", proc.name, proc.pid)
+                self.restart(proc, f"hung: /health unanswered for {silent_s:.1f} s (killed)")
+
+    def _silent_s(self, proc: Proc) -> float | None:
+        """Seconds ``proc`` has not answered /health when that exceeds ``hang_restart_s``; else None. Polls
+        at most every fifth of that time (a hung process costs the pass one request timeout)."""
+        if not self.hang_restart_s or proc.name == "router":
+            return None
+        now = time.monotonic()
+        self._answered.setdefault(proc.name, now)
+        period_s = min(2.0, self.hang_restart_s / 5)
+        if now - self._polled.get(proc.name, 0.0) >= period_s:
+            self._polled[proc.name] = now
+            try:
+                httpx.get(f"http://{LOOPBACK}:{proc.port}/health", timeout=period_s)
+                self._answered[proc.name] = time.monotonic()
+            except httpx.HTTPError:
+                pass
+        silent_s = time.monotonic() - self._answered[proc.name]
+        return silent_s if silent_s > self.hang_restart_s else None
 
     def supervise(self, say: Callable[[str], None] | None = None, every_s: float = 0.2) -> threading.Thread:
         """Restart crashed services from a daemon thread until :meth:`down` (no signal handlers, so it
@@ -362,6 +400,7 @@ class Launcher:
             self._wait_ready(proc, False)
         except LaunchError as exc:
             log.error("restart of %s failed: %s", proc.name, exc)
+        self._answered[proc.name] = time.monotonic()      # its silence counts from the restart
 
     # ---- stop -----------------------------------------------------------------------------------
     def down(self, grace_s: float = 5.0) -> list[str]:
@@ -370,6 +409,18 @@ class Launcher:
         if sup is not None and sup.is_alive() and sup is not threading.current_thread():
             sup.join(timeout=grace_s + 5.0)
         return stop_stack(self.stack, grace_s)
+
+
+def _hang_restart_s(given: float | None) -> float:
+    if given is None:
+        raw = os.environ.get(HANG_ENV, "").strip()
+        try:
+            given = float(raw) if raw else DEFAULT_HANG_RESTART_S
+        except ValueError:
+            raise LaunchError(f"{HANG_ENV}={raw!r}: not a number of seconds") from None
+    if not given >= 0:      # also refuses NaN
+        raise LaunchError(f"hang restart time {given!r} s: must be >= 0 (0 = never)")
+    return float(given)
 
 
 def _replica_count(given: int | None) -> int:

@@ -14,6 +14,7 @@ import httpx
 import pytest
 
 from stack.launcher import START_ORDER, free_port_offset
+from tests.helpers import eventually
 from services.common.settings import DEFAULT_PORTS, DEFAULT_ZENOH_PORT
 
 pytestmark = pytest.mark.timeout(240)
@@ -166,3 +167,45 @@ def test_perception_replicas_names_ports_and_env(tmp_path, monkeypatch):
         monkeypatch.setenv("CNAV_PERCEPTION_REPLICAS", bad)
         with pytest.raises(LaunchError, match="CNAV_PERCEPTION_REPLICAS|perception replicas"):
             Launcher(tmp_path / "bad")
+
+
+def test_a_hung_service_is_killed_and_restarted(tmp_path, monkeypatch):
+    """SIGSTOP stops every thread of a process, so only the supervisor can end a hang. With the watchdog off
+    a stopped parser stays stopped (the positive control: the same stop, the same wait); with it on, the
+    parser is killed and a fresh process answers /health. Bad settings are refused with the variable."""
+    import signal
+
+    from stack.launcher import HANG_ENV, Launcher, LaunchError, stack_ports
+
+    for bad in ("soon", "-1", "nan"):
+        monkeypatch.setenv(HANG_ENV, bad)
+        with pytest.raises(LaunchError, match="hang restart|CNAV_HANG_RESTART_S"):
+            Launcher(tmp_path / "bad")
+    monkeypatch.delenv(HANG_ENV)
+    zport, ports = stack_ports(_offset())
+    launcher = Launcher(tmp_path / "run", zport, ports, services=("llm_parser",), hang_restart_s=0)
+    try:
+        launcher.up(progress=False)
+        proc = next(p for p in launcher.stack.procs if p.name == "llm_parser")
+        url = f"http://127.0.0.1:{proc.port}/health"
+        first = proc.pid
+        os.kill(first, signal.SIGSTOP)
+        deadline = time.monotonic() + 4.0        # hang_restart_s below, plus its poll period, passed twice
+        while time.monotonic() < deadline:
+            launcher._check_once()
+            time.sleep(0.2)
+        assert launcher.restarts()["llm_parser"] == 0 and proc.pid == first
+        launcher.hang_restart_s = 1.5
+        launcher.supervise(say=lambda line: None)
+        eventually(lambda: launcher.restarts()["llm_parser"] == 1, "the hung parser restarted", timeout_s=60)
+        assert proc.pid != first and not _alive(first)
+
+        def healthy() -> bool:
+            try:
+                return httpx.get(url, timeout=2).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        eventually(healthy, "the fresh parser's /health", timeout_s=60)
+    finally:
+        launcher.down()
