@@ -492,6 +492,9 @@ class MapState(Stamped):
     rooms: list[Room] = Field(default_factory=list)
     explored_m2: float = Field(default=0.0, ge=0, allow_inf_nan=False)
     timings_ms: dict[str, FiniteFloat] = Field(default_factory=dict)
+    goal_id: str | None = Field(default=None, description=(
+        "The goal whose detections made this state's semantics (Detections.goal_id); the planner acts only "
+        "on states of the goal it runs"))
 
     def check_arrays(self, shapes: dict[str, tuple[int, ...]]) -> None:
         for name, shape in shapes.items():

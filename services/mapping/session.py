@@ -9,6 +9,8 @@ Rules (docs/step-loop.md):
 * Step ``t`` is mapped semantically, and ``MapState(t)`` produced, only when both ``Frame(t)`` and
   ``Detections(t)`` of the current episode are held. Late or duplicate messages are dropped and counted;
   so are malformed ones (wrong shapes, NaN depth or similarity) and ones of an unknown episode.
+* The detections of a step already mapped, made for another goal (perception answers its newest frame
+  again when the goal changes), are mapped again: ``MapState.goal_id`` says whose semantics a state has.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class RobotSession:
         self.pending: OrderedDict[int, tuple[Detections, dict[str, np.ndarray]]] = OrderedDict()
         self.geo_step = -1
         self.sem_step = -1
+        self.sem_goal_id: str | None = None        # the goal of the detections mapped at sem_step
         self.finished: deque[str] = deque(maxlen=64)
         self.drops: Counter[str] = Counter()
         self.last_error = ""
@@ -68,6 +71,7 @@ class RobotSession:
         self.frames.clear()
         self.pending.clear()
         self.geo_step = self.sem_step = -1
+        self.sem_goal_id = None
         self.last_state = None
         self.walls_due = None
         if self.goal is not None and self.goal.episode_id not in (None, episode_id):
@@ -155,6 +159,8 @@ class RobotSession:
         if dets.episode_id != self.episode_id:
             reason = "stale_episode" if dets.episode_id in self.finished else "unknown_episode"
             return self._drop(reason, dets.episode_id)
+        if dets.step == self.sem_step and dets.goal_id not in (None, self.sem_goal_id) and dets.step in self.frames:
+            return self._semantics(dets, arrays)       # the same frame answered for a new goal
         if dets.step <= self.sem_step:
             return self._drop("duplicate" if dets.step == self.sem_step else "late", f"detections {dets.step}")
         if dets.step in self.frames:
@@ -183,9 +189,10 @@ class RobotSession:
             timings = self.mapper.add_semantics(fd, dets, arrays, all_confirmed=self.all_confirmed)
         except (CodecError, ValueError, IndexError) as exc:
             return self._drop("bad_detections", str(exc))
-        self.sem_step = dets.step
+        self.sem_step, self.sem_goal_id = dets.step, dets.goal_id
         timings.update(geo)
         msg, out = self.mapper.map_state(dets.episode_id, dets.step, self.robot, timings)
+        msg.goal_id = dets.goal_id
         msg.timings_ms["total_ms"] = float(geo.get("geometry_ms", 0.0) + (time.perf_counter() - t0) * 1000.0)
         self.last_timings_ms = dict(msg.timings_ms)
         self.states += 1

@@ -4,6 +4,10 @@ One engine serves many robots. Per robot it holds the active goal, the latest un
 newer frame replaces an older one: when perception falls behind it takes the latest), the simulator
 truth received for upcoming frames (``sim`` backend only), and a ring of processed frames with their
 detections for VQA. :meth:`PerceptionEngine.step` returns the ``Detections`` messages to publish.
+
+A new goal (another goal id: a replacement, or a restarted planner's re-run) gets the robot's newest
+frame again when that frame was answered for another goal: in a lock-step loop the robot waits on that
+frame's action, and the answer it got is the old goal's, which the planner drops.
 """
 
 from __future__ import annotations
@@ -74,7 +78,8 @@ class RobotState:
     pending: _Pending | None = None
     truths: OrderedDict[tuple[str, int], tuple[np.ndarray, list[TruthObject]]] = field(default_factory=OrderedDict)
     counts: dict[str, int] = field(default_factory=lambda: {
-        "frames": 0, "processed": 0, "replaced": 0, "no_truth": 0, "goals": 0, "stale": 0})
+        "frames": 0, "processed": 0, "replaced": 0, "no_truth": 0, "goals": 0, "stale": 0, "served_again": 0})
+    served_for: str | None = None        # the goal id the newest processed frame was answered for
 
 
 def similarity_to_wire(sim: np.ndarray) -> np.ndarray:
@@ -133,6 +138,12 @@ class PerceptionEngine:
                     st.goal = None
                 return
             st.goal = GoalSpec.from_active(goal)
+            newest = st.ring.newest()
+            if st.pending is None and newest is not None and st.served_for not in (None, goal.goal_id) \
+                    and st.goal.serves(newest.frame.episode_id):
+                # The frame already holds its truth (sim backend): it is served as soon as step() runs.
+                st.pending = _Pending(newest.frame, time.monotonic())
+                st.counts["served_again"] += 1
 
     def on_frame(self, robot: str, frame: Frame, arrays: dict[str, np.ndarray]) -> None:
         """Keep a frame as the robot's latest; an older unprocessed one is dropped (counted)."""
@@ -183,7 +194,7 @@ class PerceptionEngine:
                 p, goal = st.pending, st.goal
                 if p is None or goal is None or not goal.serves(p.frame.episode_id):
                     continue
-                if self.backend.uses_truth:
+                if self.backend.uses_truth and p.frame.instance_ids is None:
                     t = st.truths.pop((p.frame.episode_id, p.frame.step), None)
                     if t is None:
                         if now_s - p.since_s < self.s.truth_wait_s:
@@ -237,6 +248,7 @@ class PerceptionEngine:
         st.ring.put(RingEntry(frame=frame, candidates=res.candidates))
         with self._lock:
             st.counts["processed"] += 1
+            st.served_for = goal.goal_id
         msg, arrays = to_detections(robot, frame, goal, res, self.backend.name, extra_ms)
         return Outgoing(robot, msg, arrays)
 

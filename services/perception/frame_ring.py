@@ -41,6 +41,10 @@ class FrameRing:
         with self._lock:
             return self._d.get((episode_id, step))
 
+    def newest(self) -> RingEntry | None:
+        with self._lock:
+            return next(reversed(self._d.values()), None)
+
     def steps(self) -> list[tuple[str, int]]:
         with self._lock:
             return list(self._d)

@@ -302,7 +302,8 @@ class Planner:
         self.counts: dict[str, int] = {"map_states": 0, "actions": 0, "dropped_no_goal": 0,
                                        "dropped_other_episode": 0, "dropped_late": 0, "vqa": 0,
                                        "vqa_failed": 0, "results": 0, "dropped_degraded": 0,
-                                       "degraded_spells": 0, "map_restarts": 0, "dropped_ended_episode": 0}
+                                       "degraded_spells": 0, "map_restarts": 0, "dropped_ended_episode": 0,
+                                       "dropped_other_goal": 0}
         self.liveness = ServiceLiveness(settings.required_services, settings.liveness_per_robot)
         self.alive = bus.watch_alive(all_alive())
         self.states = bus.subscribe(all_robots("map/state"), MapState, maxsize=256)
@@ -543,6 +544,12 @@ class Planner:
             if state.episode_id != rec.episode_id:
                 self.counts["dropped_other_episode"] += 1
                 DROPPED.labels("other_episode").inc()
+                return None
+            if state.goal_id is not None and state.goal_id != rec.goal_id:
+                # Another goal's semantics (a replaced goal, a dead planner's): perception answers the
+                # frame again for this goal.
+                self.counts["dropped_other_goal"] += 1
+                DROPPED.labels("other_goal").inc()
                 return None
             runner = rec.runner
             if state.step <= runner.last_step or not rec.running:

@@ -264,6 +264,11 @@ def test_a_goal_without_episode_binds_to_the_robots_episode_and_not_to_an_ended_
     bound = received_until(r.goal, lambda got: any(g.episode_id == "ep-done" for g in got), "the bound goal")
     assert bound[-1].goal_id == gid and bound[-1].active
     r.send_dropped(http, state("r3", "ep-next", 0, 1.0, 2.0, 0.0), "dropped_other_episode")
+    # A state made from another goal's detections (the replaced goal's, a dead planner's) is not acted on.
+    r.send_dropped(http, state("r3", "ep-done", 1, 1.0, 2.0, 0.0).model_copy(update={"goal_id": "someone-else"}),
+                   "dropped_other_goal")
+    a1 = r.send(state("r3", "ep-done", 1, 1.0, 2.0, 0.0).model_copy(update={"goal_id": gid}))
+    assert a1 is not None and a1.step == 1 and a1.goal_id == gid
     # Goal first, then a new episode: the first state of any episode not known to have ended binds it.
     gid2 = http.post("/goals?replace=true", json={"parsed": GOAL.model_dump(mode="json"), "robot": "r3"}).json()["goal_id"]
     a = r.send(state("r3", "ep-new", 0, 1.0, 2.0, 0.0))

@@ -102,6 +102,19 @@ def test_a_goal_bound_to_no_episode_follows_the_frames(views):
     assert s.episode_id == "ep2" and s.geo_step == 0 and s.drops["stale_episode"] == 0
 
 
+def test_a_step_answered_again_for_a_new_goal_is_mapped_again(views):
+    """Perception answers its newest frame again when the goal changes; mapping must map that step again
+    for the new goal (a plain duplicate would leave the robot waiting) and say whose semantics a state has."""
+    s = _session()
+    fr, arrs, dets, darrs = views[0]
+    s.on_frame(fr, arrs)
+    (old,) = s.on_detections(dets.model_copy(update={"goal_id": "g-old"}), darrs)
+    assert old[0].goal_id == "g-old"
+    assert s.on_detections(dets.model_copy(update={"goal_id": "g-old"}), darrs) == [] and s.drops["duplicate"] == 1
+    (new,) = s.on_detections(dets.model_copy(update={"goal_id": "g-new"}), darrs)
+    assert new[0].goal_id == "g-new" and new[0].step == 0
+
+
 def test_bad_input_is_dropped_and_counted(views):
     s = _session()
     fr, arrs, dets, darrs = views[0]

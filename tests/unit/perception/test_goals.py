@@ -108,3 +108,29 @@ def test_an_unbound_goal_serves_any_episode_and_a_bound_one_only_its_own(sim_bac
     assert served(None, "ep7") == 1
     assert served("ep7", "ep7") == 1
     assert served("ep0", "ep7") == 0
+
+
+def test_a_new_goal_gets_the_newest_frame_answered_again(sim_backend) -> None:
+    """A restarted planner's re-run (or a replacement) posts a goal with a new id while the robot waits on
+    a frame perception already answered for the old goal: that frame is answered again for the new goal at
+    once, truth included (sim backend), not after a re-send; the same goal announced again (bound to its
+    episode) is not."""
+    scene = make_scene([("dresser", "white", (60, 150, 300, 400))])
+    h, w = scene.ids.shape
+    cam = CameraInfo(width_px=w, height_px=h, fx_px=300.0, fy_px=300.0, cx_px=w / 2, cy_px=h / 2)
+    eng = PerceptionEngine(sim_backend(), Settings())
+    eng.on_goal("r0", active(DRESSER))
+    eng.on_frame("r0", Frame(episode_id="ep0", step=3, robot="r0", camera=cam,
+                             pose=Pose2D(x_m=0, y_m=0, yaw_rad=0), T_world_cam=camera_pose(0, 0, 0, 0.88).tolist(),
+                             camera_height_m=0.88),
+                 {"rgb": scene.rgb, "depth": np.full((h, w), 1500, np.uint16)})
+    eng.on_truth("r0", SimTruth(episode_id="ep0", step=3, robot="r0", objects=scene.objects), {"instance_ids": scene.ids})
+    (first,) = eng.step()
+    assert first.msg.goal_id == "g0" and eng.step() == []
+    eng.on_goal("r0", active(DRESSER))                        # the same goal again: nothing to redo
+    assert eng.step() == []
+    eng.on_goal("r0", active(DRESSER).model_copy(update={"goal_id": "g1"}))
+    (again,) = eng.step()
+    assert (again.msg.goal_id, again.msg.step) == ("g1", 3) and again.msg.detections
+    assert again.msg.detections == first.msg.detections       # the frame's truth came along
+    assert eng.state("r0").counts["served_again"] == 1
