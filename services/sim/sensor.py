@@ -78,24 +78,45 @@ class SensorModel:
         # offset drawn from its key (drawing 300k normals per frame would cost more than the rest).
         self._noise: np.ndarray | None = None
 
+    @property
+    def albedo_table(self) -> np.ndarray:
+        """(T + 1, 3) float32 linear albedo per triangle + 1 (row 0: nothing), what lighting multiplies."""
+        return self._albedo
+
+    @property
+    def normal_planes(self) -> list[np.ndarray]:
+        """Three (T + 1,) float32 planes of the unit normal per triangle + 1 (row 0: zero)."""
+        return self._normal_planes
+
+    @property
+    def vignette(self) -> np.ndarray | None:
+        """(H, W) float32 cos^4 fall-off, None when vignetting is off."""
+        return self._vignette
+
+    def frame_albedo(self, T_world_cam: np.ndarray) -> np.ndarray:
+        """(T + 1, 3) float32 linear colour per triangle + 1 for the camera pose ``T_world_cam`` (4x4): the
+        lamps' albedo with lighting on, else the clean profile's flat shading (linearised) as the light."""
+        if self.config.lighting:
+            return self._albedo
+        T = np.asarray(T_world_cam, dtype=np.float32)
+        return srgb_to_linear(self._flat.triangle_rgb(T[:3, 3]).astype(np.float32) / 255.0)
+
     def rgb(self, hit: np.ndarray, z_m: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 sRGB of a hit image under the switched-on lighting and camera effects.
 
         Planar throughout: channel c = albedo_c[triangle] x light_c x gain_c, where light_c is the
-        irradiance times the lamp's colour (and the vignetting), so that each step is one contiguous pass."""
+        irradiance times the lamp's colour (and the vignetting), so that each step is one contiguous pass.
+        The raster backend does the same in its shaders (:mod:`services.sim.renderers.raster_camera`)."""
         cfg = self.config
         T = np.asarray(T_world_cam, dtype=np.float32)
         hit = hit.astype(np.intp)  # once: np.take converts an int32 index on every call
         light: list[np.ndarray] | None = None
+        albedo = self.frame_albedo(T)
         if cfg.lighting:
-            albedo = self._albedo
             light = self._light(hit, z_m, T)
-        else:
-            # Today's flat shading as the light (its per-triangle colours, linearised); no lamps.
-            albedo = srgb_to_linear(self._flat.triangle_rgb(T[:3, 3]).astype(np.float32) / 255.0)
         if self._vignette is not None:
             light = [self._vignette] * 3 if light is None else [np.multiply(p, self._vignette, out=p) for p in light]
-        gains = self._gains(hit, light, albedo)
+        gains = self.gains(self._meter_sample(hit, light, albedo))
         out = np.empty(hit.shape + (3,), np.uint8)
         for a in range(3):
             ch = np.take(albedo[:, a] * gains[a], hit)
@@ -104,15 +125,24 @@ class SensorModel:
             out[..., a] = encode_srgb(ch)
         return out
 
-    def _gains(self, hit: np.ndarray, light: list[np.ndarray] | None, albedo: np.ndarray) -> np.ndarray:
-        """(3,) gains of white balance and exposure, metered on a subsample of the frame's linear light."""
-        cfg = self.config
+    @staticmethod
+    def _meter_sample(hit: np.ndarray, light: list[np.ndarray] | None, albedo: np.ndarray) -> np.ndarray:
+        """(N, 3) float32 linear light (gains not applied) of the pixels that see a triangle among every
+        ``_SAMPLE``-th pixel of every ``_SAMPLE``-th row, in row-major order."""
         sl = (slice(None, None, _SAMPLE), slice(None, None, _SAMPLE))
         hs = hit[sl].ravel()
         keep = hs > 0
         sample = albedo[hs[keep]]
         if light is not None:
             sample = sample * np.stack([p[sl].ravel()[keep] for p in light], axis=1)
+        return sample
+
+    def gains(self, sample_lin: np.ndarray) -> np.ndarray:
+        """(3,) float32 gains of white balance and exposure, metered on ``sample_lin`` (N, 3), the frame's
+        linear light on a subsample (:meth:`_meter_sample`); records ``last_exposure_gain`` and
+        ``last_white_k``."""
+        cfg = self.config
+        sample = sample_lin
         gains = np.ones(3, np.float32)
         if cfg.white_balance:
             wb, self.last_white_k = white_balance(sample)

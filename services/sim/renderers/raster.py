@@ -121,6 +121,7 @@ class RasterHits:
         self._hit = np.zeros(self._shape, np.int32)
         self._z = np.zeros(self._shape, np.float32)
         objects: list[Any] = []
+        self._objects = objects
         self._finalizer = weakref.finalize(self, _release, self._ctx, objects, self._pid)
         try:
             with self._ctx:
@@ -149,6 +150,7 @@ class RasterHits:
                                   for z in (lo[2], hi[2])])
         self._intr = intr
         self._prog, self._fbo = prog, fbo
+        self._targets = (hit_tex, z_tex)
         self._mode = moderngl.TRIANGLES
         ctx.enable(moderngl.DEPTH_TEST)
         self._self_check(intr)
@@ -173,6 +175,21 @@ class RasterHits:
         finally:
             self._vao.release()
             vbo.release()
+
+    @property
+    def context(self) -> Any:
+        """The moderngl context (enter it with ``with`` to make it current) for passes on :attr:`targets`."""
+        return self._ctx
+
+    @property
+    def targets(self) -> tuple[Any, Any]:
+        """The textures the last draw wrote: hit (``i4``: triangle + 1, 0 = nothing) and camera-frame depth
+        (``f4``, metres), for later passes in the same context (:mod:`.raster_camera`)."""
+        return self._targets
+
+    def adopt(self, objects: list[Any]) -> None:
+        """Release the GL ``objects`` (made in :attr:`context`) with the backend, before its context."""
+        self._objects[:0] = objects  # in front: freed before the targets they read
 
     def hits(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if os.getpid() != self._pid:
