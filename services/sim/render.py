@@ -8,7 +8,10 @@ only in which triangle an edge pixel gets (``tests/unit/sim/test_render_backends
 
 Sensor effects (lighting, exposure, depth noise and dropouts) are those of a
 :class:`services.sim.sensor_config.SensorConfig`; the default, ``clean``, is the exact output above,
-the ``realistic`` profile runs :class:`services.sim.sensor.SensorModel` on the same hits.
+the ``realistic`` profile runs :class:`services.sim.sensor.SensorModel` on the same hits. Its colour
+effects run in the raster backend's fragment shaders (:mod:`services.sim.renderers.raster_camera`) when
+that backend runs on a GPU, as numpy passes otherwise (on a CPU rasteriser, llvmpipe, the shaders are not
+cheaper); the ``camera_effects`` argument or ``CNAV_SIM_CAMERA_EFFECTS`` (auto | shader | numpy) chooses. Depth effects stay numpy passes (the axial noise is a seeded draw).
 
 The choice is the ``backend`` argument or, when it is None, ``CNAV_SIM_RENDERER`` (auto | raster |
 raycast). A process logs once which backend runs and, on a fallback, why the raster one could not
@@ -21,6 +24,7 @@ import logging
 import math
 import threading
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,8 +34,16 @@ from services.sim.mesh import TriMesh
 from services.sim.renderers.base import HitRenderer, RendererUnavailable
 from services.sim.sensor import SensorModel
 from services.sim.sensor_config import SensorConfig
-from services.sim.settings import RendererChoice, renderer_from_env
+from services.sim.settings import (
+    CameraEffectsChoice,
+    RendererChoice,
+    camera_effects_from_env,
+    renderer_from_env,
+)
 from services.sim.shading import FlatShading, gate_depth
+
+if TYPE_CHECKING:
+    from services.sim.renderers.raster_camera import RasterCamera
 
 log = logging.getLogger(__name__)
 _announced: set[str] = set()  # lines this process has already logged at INFO or WARNING
@@ -97,16 +109,26 @@ def open_backend(mesh: TriMesh, camera: CameraSpec, threads: int = 0,
     return backend
 
 
+_SOFTWARE_GL = ("llvmpipe", "softpipe", "swrast", "lavapipe")
+
+
+def is_software_gl(description: str) -> bool:
+    """Whether a backend ``description`` (which names the GL renderer) is a CPU rasteriser."""
+    return any(name in description.lower() for name in _SOFTWARE_GL)
+
+
 class Renderer:
     """Renders one scene's mesh for a camera; thread-safe (one frame at a time)."""
 
     def __init__(self, mesh: TriMesh, camera: CameraSpec | None = None, threads: int = 0,
                  backend: RendererChoice | HitRenderer | None = None, sensor: SensorConfig | None = None,
-                 seed: int = 0, lights: RoomLights | None = None):
+                 seed: int = 0, lights: RoomLights | None = None, camera_effects: CameraEffectsChoice | None = None):
         """``threads``: ray-casting set-up threads (0 = all cores); ``backend``: auto | raster | raycast,
         None = ``CNAV_SIM_RENDERER``, or a backend built for this mesh and camera (benchmarks);
         ``sensor``: the effects (None = ``clean``); ``seed``: the scene's, seeds the effects; ``lights``:
-        the scene's lamps (None with lighting on: one room over the mesh)."""
+        the scene's lamps (None with lighting on: one room over the mesh); ``camera_effects``: where the
+        colour effects run, auto | shader | numpy (None: ``CNAV_SIM_CAMERA_EFFECTS``); ``shader`` raises
+        :class:`RendererUnavailable` on a backend other than ``raster``."""
         self.camera = camera or CameraSpec()
         self._lock = threading.Lock()
         if backend is None or isinstance(backend, str):
@@ -118,7 +140,36 @@ class Renderer:
         self._sensor = (SensorModel(self.sensor_config, mesh, cam.intrinsics, cam.depth_min_m, cam.depth_max_m,
                                     seed, lights)
                         if self.sensor_config.any_rgb or self.sensor_config.any_depth else None)
+        self._camera = self._camera_shader(camera_effects or camera_effects_from_env())
         self.frames = 0
+
+    def _camera_shader(self, choice: CameraEffectsChoice) -> RasterCamera | None:
+        """The shader camera when the colour effects are on and ``choice`` runs them in the raster backend,
+        else None (numpy passes)."""
+        if self._sensor is None or not self.sensor_config.any_rgb or choice == "numpy":
+            return None
+        from services.sim.renderers.raster import RasterHits
+
+        if not isinstance(self._backend, RasterHits):
+            if choice == "shader":
+                raise RendererUnavailable(f"camera effects in the shader need the raster backend, not "
+                                          f"{self._backend.name}")
+            return None
+        if choice == "auto" and is_software_gl(self._backend.description):
+            # Measured (docs/performance.md, "the realistic camera in the shader"): on llvmpipe the shader
+            # passes cost as much CPU as the numpy ones or more, since a texel fetch there costs what a numpy
+            # gather does and each pass adds a draw and a read-back.
+            return None
+        from services.sim.renderers.raster_camera import RasterCamera
+
+        return RasterCamera(self._backend, self._sensor)
+
+    @property
+    def camera_effects(self) -> str:
+        """Where the colour effects run: ``shader``, ``numpy`` or ``none`` (the clean camera)."""
+        if self._sensor is None or not self.sensor_config.any_rgb:
+            return "none"
+        return "shader" if self._camera is not None else "numpy"
 
     @property
     def backend(self) -> str:
@@ -140,7 +191,9 @@ class Renderer:
             hit, z_m = self._backend.hits(T)
             # Both come from buffers the next call reuses: derive the frame's arrays inside the lock.
             s, cfg = self._sensor, self.sensor_config
-            if s is not None and cfg.any_rgb:
+            if self._camera is not None:
+                rgb, ids = self._camera.rgb(T).copy(), self._shading.ids(hit)
+            elif s is not None and cfg.any_rgb:
                 rgb, ids = s.rgb(hit, z_m, T), self._shading.ids(hit)
             else:
                 rgb, ids = self._shading.images(hit, T[:3, 3])

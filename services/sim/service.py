@@ -283,7 +283,8 @@ def build_app(settings: Settings | None = None, bus_settings: BusSettings | None
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         sim = Simulator(eps, camera_of(settings), settings.view_radius_m, settings.render_threads,
-                        renderer=settings.renderer, sensor=settings.sensor_config())
+                        renderer=settings.renderer, sensor=settings.sensor_config(),
+                        camera_effects=settings.camera_effects)
         bus = open_service_bus(state, SERVICE, settings.robot, bus_settings)
         svc = SimService(sim, bus, settings)
         holder["svc"] = svc

@@ -12,6 +12,8 @@ from services.sim.sensor_config import SensorConfig, SensorProfile
 
 RendererChoice = Literal["auto", "raster", "raycast"]
 RENDERER_ENV = "CNAV_SIM_RENDERER"
+CameraEffectsChoice = Literal["auto", "shader", "numpy"]
+CAMERA_EFFECTS_ENV = "CNAV_SIM_CAMERA_EFFECTS"
 
 
 def renderer_from_env() -> RendererChoice:
@@ -20,6 +22,16 @@ def renderer_from_env() -> RendererChoice:
     value = os.environ.get(RENDERER_ENV) or "auto"
     if value not in get_args(RendererChoice):
         raise ValueError(f"{RENDERER_ENV}={value!r}: expected one of {', '.join(get_args(RendererChoice))}")
+    return value  # type: ignore[return-value]
+
+
+def camera_effects_from_env() -> CameraEffectsChoice:
+    """Where ``CNAV_SIM_CAMERA_EFFECTS`` asks the realistic camera's colour effects to run (default
+    ``auto``), for callers without a Settings object; ValueError for an unknown name."""
+    value = os.environ.get(CAMERA_EFFECTS_ENV) or "auto"
+    if value not in get_args(CameraEffectsChoice):
+        raise ValueError(f"{CAMERA_EFFECTS_ENV}={value!r}: expected one of "
+                         f"{', '.join(get_args(CameraEffectsChoice))}")
     return value  # type: ignore[return-value]
 
 
@@ -52,6 +64,11 @@ class Settings(ServiceSettings):
     renderer: RendererChoice = Field(default="auto", description="raster: OpenGL through EGL (Mesa's llvmpipe "
                                      "without a GPU); raycast: open3d ray casting; auto: raster, else raycast "
                                      "with a warning saying why")
+    camera_effects: CameraEffectsChoice = Field(default="auto", description="Where the realistic camera's "
+                                                "colour effects run: shader (the raster backend's fragment "
+                                                "shaders), numpy (passes over the hit image; the ray caster's "
+                                                "only way), auto: shader when the raster backend runs on a "
+                                                "GPU, else numpy (on llvmpipe the shader is not cheaper)")
     render_threads: int = Field(default=0, ge=0, le=64, description="Threads building the ray caster's "
                                 "acceleration structure (0 = all cores); the rasteriser's are Mesa's "
                                 "LP_NUM_THREADS")

@@ -29,7 +29,7 @@ from services.sim.objects import SYNONYMS, lookalike_names
 from services.sim.render import CameraSpec, RenderedFrame, Renderer
 from services.sim.scene import VIEW_RADIUS_M, Scene, build_scene
 from services.sim.sensor_config import SensorConfig
-from services.sim.settings import RendererChoice
+from services.sim.settings import CameraEffectsChoice, RendererChoice
 
 # The target counts as "in view" in a frame where it covers at least this share of the pixels (0.1%: about
 # 300 px at 640x480, 43 px at 240x180): enough for a detector to have a chance, not a sliver at the border.
@@ -117,13 +117,15 @@ def truth_object(o: SceneObject) -> TruthObject:
 
 
 def scene_renderer(scene: Scene, camera: CameraSpec, threads: int = 0, backend: RendererChoice | None = None,
-                   sensor: SensorConfig | None = None) -> Renderer:
+                   sensor: SensorConfig | None = None, camera_effects: CameraEffectsChoice | None = None) -> Renderer:
     """A renderer of ``scene`` with the sensor effects of ``sensor`` (None: clean); its lamps, when
-    lighting is on, are drawn from the scene's seed and rooms."""
+    lighting is on, are drawn from the scene's seed and rooms; ``camera_effects``: where the colour
+    effects run (None: ``CNAV_SIM_CAMERA_EFFECTS``), see :mod:`services.sim.render`."""
     sensor = sensor or SensorConfig()
     lights = (RoomLights.draw(scene.rooms, scene.grid, scene.mesh, WALL_HEIGHT_M, scene.seed, sensor)
               if sensor.lighting else None)
-    return Renderer(scene.mesh, camera, threads, backend, sensor=sensor, seed=scene.seed, lights=lights)
+    return Renderer(scene.mesh, camera, threads, backend, sensor=sensor, seed=scene.seed, lights=lights,
+                    camera_effects=camera_effects)
 
 
 class Simulator:
@@ -131,14 +133,16 @@ class Simulator:
 
     def __init__(self, episodes: list[Episode], camera: CameraSpec | None = None, view_radius_m: float = VIEW_RADIUS_M,
                  render_threads: int = 0, cache_scenes: int = 4, renderer: RendererChoice | None = None,
-                 sensor: SensorConfig | None = None):
+                 sensor: SensorConfig | None = None, camera_effects: CameraEffectsChoice | None = None):
         """``renderer``: auto | raster | raycast (None: ``CNAV_SIM_RENDERER``), see :mod:`services.sim.render`;
-        ``sensor``: the camera's effects (None: the ``clean`` profile)."""
+        ``sensor``: the camera's effects (None: the ``clean`` profile); ``camera_effects``: where its colour
+        effects run, auto | shader | numpy (None: ``CNAV_SIM_CAMERA_EFFECTS``)."""
         self.camera = camera or CameraSpec()
         self.view_radius_m = view_radius_m
         self.render_threads = render_threads
         self.renderer = renderer
         self.sensor = sensor or SensorConfig()
+        self.camera_effects = camera_effects
         self.episodes: dict[str, Episode] = {}
         for e in episodes:
             if e.episode_id in self.episodes:
@@ -164,7 +168,8 @@ class Simulator:
             self._renderers.move_to_end(key)
             return self._renderers[key]
         scene = build_scene(seed, None, self.view_radius_m, version)
-        pair = (scene, scene_renderer(scene, self.camera, self.render_threads, self.renderer, self.sensor))
+        pair = (scene, scene_renderer(scene, self.camera, self.render_threads, self.renderer, self.sensor,
+                                       self.camera_effects))
         self._renderers[key] = pair
         while len(self._renderers) > self._cache_scenes:
             self._renderers.popitem(last=False)
