@@ -5,7 +5,8 @@ resolution, RGB + depth + instance ids per frame (the work the service does per 
 with the renderer ``--renderer`` (or ``CNAV_SIM_RENDERER``) picks. Episode generation: ``--episodes``
 coin-seen episodes from fresh seeds (building, furnishing, geodesics, captions; no rendering), seconds
 per episode. ``--compare`` instead renders the same walk with every renderer option, each in its own
-process, and prints one table (:mod:`bench.sim_compare`).
+process, and prints one table (:mod:`bench.sim_compare`); ``--camera-compare`` the realistic camera's
+cost, numpy passes against the shader, side by side (:mod:`bench.sim_camera`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensor-profile", choices=["clean", "realistic"], default=None,
                    help="camera effects (default: CNAV_SIM_SENSOR_PROFILE, else CNAV_PERCEPTION_SIM_PROFILE, "
                         "else clean)")
+    p.add_argument("--camera-effects", choices=["auto", "shader", "numpy"], default=None,
+                   help="where the realistic camera's colour effects run (default: CNAV_SIM_CAMERA_EFFECTS, else "
+                        "auto: the shader when the raster backend runs on a GPU, else numpy)")
+    p.add_argument("--camera-compare", action="store_true",
+                   help="render the walk with the clean camera and the realistic one as numpy passes and in the "
+                        "shader, interleaved in one process, and print their costs side by side")
     p.add_argument("--compare", action="store_true",
                    help="render the walk with every renderer option, one process each, and print a table")
     p.add_argument("--json", action="store_true")
@@ -93,6 +100,10 @@ def run(args: argparse.Namespace) -> int:
         from bench.sim_compare import compare
 
         return compare(args)
+    if args.camera_compare:
+        from bench.sim_camera import compare_camera
+
+        return compare_camera(args)
     from bench.stats import summarize, table
     from services.sim.episodes import generate
     from services.sim.render import CameraSpec
@@ -108,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     scene = build_scene(args.seed)
     t0 = time.perf_counter()
     renderer = scene_renderer(scene, CameraSpec(width_px=args.width, height_px=args.height), args.threads,
-                              args.renderer, SensorConfig.for_profile(profile))
+                              args.renderer, SensorConfig.for_profile(profile), args.camera_effects)
     build_s = time.perf_counter() - t0
     w = walk(scene, renderer, args.frames)
     fr = summarize([t * 1000 for t in w.wall_s])
@@ -120,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
            # CPU seconds of this process per frame (all threads): what the frame costs on an idle machine
            # with as many cores as the renderer uses; wall-clock figures above include other load.
            "frame_cpu_ms_median": round(summarize([c * 1000 for c in w.cpu_s])["median"], 2),
-           "renderer": renderer.backend, "renderer_description": renderer.description, "sensor_profile": profile,
+           "renderer": renderer.backend, "camera_effects": renderer.camera_effects, "renderer_description": renderer.description, "sensor_profile": profile,
            "load_avg_1m": round(os.getloadavg()[0], 2), "width": args.width, "height": args.height,
            "triangles": len(scene.mesh.triangles), "scene_build_s": round(build_s, 3),
            "episode_gen_s": round(gen_s / len(es.episodes), 4), "episodes": len(es.episodes),

@@ -43,3 +43,17 @@ def test_bench_sim_compare_renders_every_option_on_the_same_walk():
             assert v["error"], name
             continue
         assert v["frames_per_s"] > 0 and v["ids_equal_pct"] >= 99.0, name
+
+
+@pytest.mark.timeout(300)
+def test_bench_sim_camera_compare_puts_numpy_and_shader_side_by_side():
+    from tests.unit.sim.conftest import _raster_unavailable
+
+    reason = _raster_unavailable()
+    if reason:
+        pytest.skip(f"the comparison runs on the raster renderer, which cannot start here: {reason}")
+    out = _bench_sim("--camera-compare", "--frames", "3")
+    rows = [v["variant"] for v in out["variants"]]
+    assert rows[0] == "clean" and "colour effects, numpy" in rows and "colour effects, shader" in rows
+    assert all(v["cpu_ms_median"] > 0 for v in out["variants"]) and out["frames"] == 3
+    assert out["numpy_vs_shader_max_grey_levels"] <= 2 and "load_avg_before" in out
