@@ -9,9 +9,10 @@ only in which triangle an edge pixel gets (``tests/unit/sim/test_render_backends
 Sensor effects (lighting, exposure, depth noise and dropouts) are those of a
 :class:`services.sim.sensor_config.SensorConfig`; the default, ``clean``, is the exact output above,
 the ``realistic`` profile runs :class:`services.sim.sensor.SensorModel` on the same hits. Its colour
-effects run in the raster backend's fragment shaders (:mod:`services.sim.renderers.raster_camera`) when
-that backend runs on a GPU, as numpy passes otherwise (on a CPU rasteriser, llvmpipe, the shaders are not
-cheaper); the ``camera_effects`` argument or ``CNAV_SIM_CAMERA_EFFECTS`` (auto | shader | numpy) chooses. Depth effects stay numpy passes (the axial noise is a seeded draw).
+effects run as numpy passes, or in the raster backend's fragment shaders
+(:mod:`services.sim.renderers.raster_camera`) when the ``camera_effects`` argument or
+``CNAV_SIM_CAMERA_EFFECTS`` says ``shader`` (``auto``, the default, is numpy: on a CPU rasteriser, llvmpipe,
+the shaders are not cheaper, and on a GPU they are not measured yet). Depth effects stay numpy passes (the axial noise is a seeded draw).
 
 The choice is the ``backend`` argument or, when it is None, ``CNAV_SIM_RENDERER`` (auto | raster |
 raycast). A process logs once which backend runs and, on a fallback, why the raster one could not
@@ -109,14 +110,6 @@ def open_backend(mesh: TriMesh, camera: CameraSpec, threads: int = 0,
     return backend
 
 
-_SOFTWARE_GL = ("llvmpipe", "softpipe", "swrast", "lavapipe")
-
-
-def is_software_gl(description: str) -> bool:
-    """Whether a backend ``description`` (which names the GL renderer) is a CPU rasteriser."""
-    return any(name in description.lower() for name in _SOFTWARE_GL)
-
-
 class Renderer:
     """Renders one scene's mesh for a camera; thread-safe (one frame at a time)."""
 
@@ -155,10 +148,11 @@ class Renderer:
                 raise RendererUnavailable(f"camera effects in the shader need the raster backend, not "
                                           f"{self._backend.name}")
             return None
-        if choice == "auto" and is_software_gl(self._backend.description):
+        if choice == "auto":
             # Measured (docs/performance.md, "the realistic camera in the shader"): on llvmpipe the shader
             # passes cost as much CPU as the numpy ones or more, since a texel fetch there costs what a numpy
-            # gather does and each pass adds a draw and a read-back.
+            # gather does and each pass adds a draw and a read-back. On a GPU they have not been measured
+            # yet (`contextnav bench sim --camera-compare` does it), so auto stays numpy everywhere.
             return None
         from services.sim.renderers.raster_camera import RasterCamera
 

@@ -67,8 +67,8 @@ class Settings(ServiceSettings):
     camera_effects: CameraEffectsChoice = Field(default="auto", description="Where the realistic camera's "
                                                 "colour effects run: shader (the raster backend's fragment "
                                                 "shaders), numpy (passes over the hit image; the ray caster's "
-                                                "only way), auto: shader when the raster backend runs on a "
-                                                "GPU, else numpy (on llvmpipe the shader is not cheaper)")
+                                                "only way), auto: numpy (on llvmpipe the shader is not "
+                                                "cheaper; on a GPU it is not measured yet)")
     render_threads: int = Field(default=0, ge=0, le=64, description="Threads building the ray caster's "
                                 "acceleration structure (0 = all cores); the rasteriser's are Mesa's "
                                 "LP_NUM_THREADS")

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from services.sim.render import CameraSpec, Renderer, is_software_gl
+from services.sim.render import CameraSpec, Renderer
 from services.sim.renderers.base import RendererUnavailable
 from services.sim.renderers.raster_camera import stride_anchors
 from services.sim.scene import build_scene
@@ -109,15 +109,15 @@ def test_shader_needs_the_raster_backend_and_the_ray_caster_keeps_numpy() -> Non
     assert r.camera_effects == "numpy" and r.render(4.0, 3.0, 0.7).rgb.any()
 
 
-def test_auto_keeps_numpy_on_a_cpu_rasteriser_and_takes_the_shader_on_a_gpu(scene) -> None:
+def test_auto_keeps_numpy_until_the_shader_is_measured_faster(scene) -> None:
     from services.sim.renderers.raster import RasterHits
 
     cpu = RasterHits(scene.mesh, SMALL.intrinsics)
-    assert is_software_gl(cpu.description)  # this machine: llvmpipe
     assert Renderer(scene.mesh, SMALL, backend=cpu, sensor=REALISTIC, camera_effects="auto").camera_effects == "numpy"
     gpu = RasterHits(scene.mesh, SMALL.intrinsics)
     gpu.description = "OpenGL 4.6.0 NVIDIA 550.54 through EGL, NVIDIA H100 PCIe/PCIe/SSE2"
-    assert Renderer(scene.mesh, SMALL, backend=gpu, sensor=REALISTIC, camera_effects="auto").camera_effects == "shader"
+    assert Renderer(scene.mesh, SMALL, backend=gpu, sensor=REALISTIC, camera_effects="auto").camera_effects == "numpy"
+    assert Renderer(scene.mesh, SMALL, backend=gpu, sensor=REALISTIC, camera_effects="shader").camera_effects == "shader"
     clean = Renderer(scene.mesh, SMALL, backend=gpu, camera_effects="shader")
     assert clean.camera_effects == "none"  # the clean camera has no effects to place
 
