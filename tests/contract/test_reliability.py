@@ -131,6 +131,7 @@ def test_mapping_loss_degrades_sends_nothing_and_resumes_on_a_fresh_map(stack) -
     gid = _start_goal(http, r0, "ep-1")
     r0.send(_state("r0", "ep-1", 0))
     assert r0.action.get(timeout_s=10.0).msg.step == 0
+    actions_before = http.get("/status").json()["counts"]["actions"]
     # kill: the token vanishes with the session. How fast the planner notices is measured by
     # `contextnav bench liveness` (a timing, so not asserted on a shared 2-core machine).
     fakes["mapping"].kill()
@@ -154,12 +155,14 @@ def test_mapping_loss_degrades_sends_nothing_and_resumes_on_a_fresh_map(stack) -
     goal = http.get(f"/goals/{gid}").json()
     assert goal["map_restarts"] == 1 and goal["degraded_s"] > 0 and goal["state"] != "degraded"
     # The held state belonged to the old map: nothing is sent for it; the fresh map's state is acted on,
-    # with a new initial look (the old map's frontier and instance ids mean nothing now).
-    assert r0.action.get(timeout_s=0.5) is None
+    # with a new initial look (the old map's frontier and instance ids mean nothing now). The planner's
+    # action counter, not a quiet window, shows the held state got none: one action since the kill.
     r0.send(_state("r0", "ep-1", 1))
     act = r0.action.get(timeout_s=10.0)
     assert act is not None and act.msg.step == 1 and act.msg.action is m.ActionType.TURN_LEFT
     assert "initial look 1/" in http.get(f"/goals/{gid}").json()["reason"]
+    assert http.get("/status").json()["counts"]["actions"] == actions_before + 1
+    assert r0.action.get_nowait() is None
 
 
 def test_perception_loss_holds_the_newest_state_and_acts_on_it_when_back(stack) -> None:
