@@ -48,48 +48,81 @@ def test_retry_schedule_is_in_the_zenoh_config() -> None:
         is None
 
 
-def test_clients_rejoin_a_restarted_router_within_the_retry_period() -> None:
+class ZenohDefaultRetry(BusSettings):
+    """The bus's settings with Zenoh's own reconnect schedule (1 s, doubling to 4 s) instead of its own."""
+
+    def to_config(self):
+        conf = super().to_config()
+        conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 1000, "period_max_ms": 4000,
+                                                       "period_increase_factor": 2}))
+        return conf
+
+
+class Pair:
+    """A session holding a liveliness token and one watching it, on one retry schedule."""
+
+    def __init__(self, settings: BusSettings, name: str):
+        self.name, self.token = name, f"cnav/r/alive/{name}"
+        self.holder, self.watcher = Bus(settings, f"{name}-holder").open(), Bus(settings, f"{name}-watcher").open()
+        self.holder.declare_alive(self.token)
+        self.alive = self.watcher.watch_alive("cnav/*/alive/*")
+
+    def joined(self) -> bool:
+        return self.alive.is_alive(self.token) and self.holder.connected()
+
+    def lost(self) -> bool:
+        return not self.alive.is_alive(self.token) and not self.holder.connected()
+
+    def close(self) -> None:
+        self.holder.close()
+        self.watcher.close()
+
+
+def _until(probe, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if probe():
+            return True
+        time.sleep(0.005)
+    return probe()
+
+
+def test_clients_rejoin_a_restarted_router_sooner_than_with_zenohs_schedule() -> None:
+    """Both schedules in one run, through the same outages: the bus's must rejoin first every time. (A
+    fixed bound in seconds would tell the two apart only on a machine as quiet as the one it was set on.)"""
     port = free_port()
     proc = _router(port)
-    buses: list[Bus] = []
+    pairs: list[Pair] = []
     try:
         _listening(port)
-        settings = BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"], reconnect_max_s=0.5)
-        holder, watcher = Bus(settings, "holder").open(), Bus(settings, "watcher").open()
-        buses += [holder, watcher]
-        holder.declare_alive("cnav/r/alive/holder")
-        alive = watcher.watch_alive("cnav/*/alive/*")
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and not alive.is_alive("cnav/r/alive/holder"):
-            time.sleep(0.01)
-        assert alive.is_alive("cnav/r/alive/holder")
-        rejoin = []
+        endpoint = [f"tcp/127.0.0.1:{port}"]
+        pairs = [Pair(BusSettings(mode="client", connect=endpoint, reconnect_max_s=0.5), "bus"),
+                 Pair(ZenohDefaultRetry(mode="client", connect=endpoint, reconnect_max_s=0.5), "zenoh")]
+        assert _until(lambda: all(p.joined() for p in pairs), 10)
+        rejoin: dict[str, list[float]] = {p.name: [] for p in pairs}
         for _ in range(2):
             os.kill(proc.pid, 9)
             proc.wait(10)
             t_down = time.monotonic()
-            deadline = t_down + 5
-            # Each session notices the dead link on its own: wait for both, not just the watcher.
-            while time.monotonic() < deadline and (alive.is_alive("cnav/r/alive/holder") or holder.connected()):
-                time.sleep(0.005)
-            assert not alive.is_alive("cnav/r/alive/holder") and not holder.connected()
+            # Each session notices the dead link on its own: wait for all of them, not just the watchers.
+            assert _until(lambda: all(p.lost() for p in pairs), 5)
             # The outage itself: the router stays away 3 s (past zenoh's own 1 s and 1 + 2 s tries).
             time.sleep(max(0.0, 3.0 - (time.monotonic() - t_down)))
             proc = _router(port)
             _listening(port)
-            t_up = time.monotonic()
-            deadline = t_up + 10
-            while time.monotonic() < deadline and not (alive.is_alive("cnav/r/alive/holder") and holder.connected()):
+            t_up, waiting = time.monotonic(), list(pairs)
+            deadline = t_up + 15
+            while waiting and time.monotonic() < deadline:
+                for p in [p for p in waiting if p.joined()]:
+                    rejoin[p.name].append(time.monotonic() - t_up)
+                    waiting.remove(p)
                 time.sleep(0.005)
-            assert alive.is_alive("cnav/r/alive/holder"), "the token did not come back"
-            rejoin.append(time.monotonic() - t_up)
-        print(f"\nrejoined a restarted router {', '.join(f'{x * 1000:.0f}' for x in rejoin)} ms after it listened")
-        # 0.5 s between tries, plus the handshake and the token's way through the router; zenoh's own
-        # 1/2/4 s schedule rejoins 3.4 s after the router is back, so 2.5 s still tells the two apart
-        # with room for a loaded machine.
-        assert max(rejoin) < 2.5, rejoin
+            assert not waiting, f"{[p.name for p in waiting]} did not rejoin within 15 s"
+        print("\nrejoined a restarted router after it listened: " +
+              "; ".join(f"{k} {', '.join(f'{x * 1000:.0f}' for x in v)} ms" for k, v in rejoin.items()))
+        assert all(b < z for b, z in zip(rejoin["bus"], rejoin["zenoh"])), rejoin
     finally:
-        for b in buses:
-            b.close()
+        for p in pairs:
+            p.close()
         proc.kill()
         proc.wait(10)
