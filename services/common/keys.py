@@ -1,4 +1,4 @@
-"""Key expressions of the ``cnav/{robot}/...`` namespace (DESIGN.md section 2).
+"""Key expressions of the ``cnav/{robot}/...`` namespace (docs/architecture.md, "The contract").
 
 Every key the stack uses is built here, so a robot bridge written in another language only needs this
 file's table to speak the protocol.

@@ -1,4 +1,4 @@
-"""Message schemas of the Context-Nav protocol (DESIGN.md section 2).
+"""Message schemas of the Context-Nav protocol (docs/architecture.md, "The contract"; docs/step-loop.md).
 
 Each bus message is a pydantic header plus named numpy arrays (see :mod:`services.common.codec`). The
 headers below say, per message, which arrays travel with it (``ARRAYS``: name -> (dtypes, rank)); the

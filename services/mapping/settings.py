@@ -1,7 +1,8 @@
 """Settings of the mapping service (environment prefix ``CNAV_MAPPING_``).
 
-Numbers the method fixes (DESIGN.md section 3, paper supplement "Hyperparameters") are the defaults;
-every one can be overridden by an environment variable, e.g. ``CNAV_MAPPING_CELL_M=0.1``.
+Numbers the method fixes (docs/architecture.md, "The method's numbers"; the paper's supplement,
+"Hyperparameters") are the defaults; every one can be overridden by an environment variable, e.g.
+``CNAV_MAPPING_CELL_M=0.1``.
 """
 
 from __future__ import annotations

@@ -59,7 +59,8 @@ class Settings(ServiceSettings):
     depth_encoding: Literal["raw", "lz4", "zlib", "png"] = "lz4"
     truth_encoding: Literal["raw", "lz4", "zlib"] = "lz4"
     reliable_frames: bool = Field(default=False, description="Frames with BLOCK congestion control (lock-step "
-                                  "benchmarks on a loaded machine); default DROP as DESIGN.md says")
+                                  "benchmarks on a loaded machine); default DROP, as for every lossy key "
+                                  "(services/common/keys.py)")
 
     # Precedence: CNAV_SIM_SENSOR_PROFILE (this service only) over CNAV_PERCEPTION_SIM_PROFILE (what the
     # launcher sets for every service) over the default, clean.

@@ -1,4 +1,5 @@
-"""DESIGN.md section 2: the planner and the mapper never import the simulator nor read its ground truth.
+"""The planner and the mapper never import the simulator nor read its ground truth (docs/architecture.md,
+"Layering rules the tests enforce").
 
 Checked on the source of both services (the AST for imports, the text for the truth key and schema), so a
 new module that breaks the rule fails here.
