@@ -23,7 +23,7 @@ The default: 50 episodes per row at 320x240 with 3 workers, all 13 rows (12 conf
 with a 60-minute budget after which no new episode starts (episodes go episode-major, so every row keeps
 about the same count; the report says how many were left, and the same ``--out`` resumes them). The
 closed loop's speed on this 2-core machine is measured by ``contextnav bench loop`` (docs/performance.md);
-the README gives the duration of a default run.
+docs/results-log.md gives the duration of a default run.
 ``--budget-min 0`` runs every episode however long it takes.
 """
 

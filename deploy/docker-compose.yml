@@ -2,7 +2,7 @@
 #   docker compose -f deploy/docker-compose.yml up --build
 # HTTP ports are published on 127.0.0.1 only; the planner (8000) is the public face. The host side of each
 # port can be moved with CNAV_<SERVICE>_HOST_PORT (e.g. CNAV_PLANNER_HOST_PORT=18000) when it is taken.
-# Perception reserves one NVIDIA GPU and reads model weights from ./weights (see README).
+# Perception reserves one NVIDIA GPU and reads model weights from ./weights (see docs/deploy-docker.md).
 # A host without a GPU (or without a registry: deploy/build-offline.sh builds the image) adds the CPU file:
 #   docker compose -f deploy/docker-compose.yml -f deploy/docker-compose.cpu.yml up -d
 # The optional `llm` profile adds an OpenAI-compatible model server for the LLM parser and the VLM:
@@ -86,7 +86,7 @@ services:
     environment:
       CNAV_PERCEPTION_HTTP_HOST: 0.0.0.0
       CNAV_PERCEPTION_HTTP_PORT: "8003"
-      # The real models on the GPU; weights live in ./weights (see README, "Deployment").
+      # The real models on the GPU; weights live in ./weights (see docs/deploy-docker.md).
       # Set CNAV_PERCEPTION_BACKEND=sim to run the embedded simulator's ground-truth backend instead.
       CNAV_PERCEPTION_BACKEND: ${CNAV_PERCEPTION_BACKEND:-models}
       # clean | realistic: what the `sim` backend gets wrong (the simulator reads the same variable).

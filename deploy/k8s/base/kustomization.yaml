@@ -1,7 +1,7 @@
 # Context-Nav on Kubernetes: the Zenoh router (StatefulSet) and the five services (Deployments), one image.
 # Not applied on its own: an overlay picks the perception backend (overlays/gpu: the real models on an
-# NVIDIA GPU node; overlays/cpu: the simulator's ground-truth `sim` backend). See README.md, "Deployment
-# on Kubernetes".
+# NVIDIA GPU node; overlays/cpu: the simulator's ground-truth `sim` backend). See
+# docs/deploy-kubernetes.md.
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 namespace: contextnav

@@ -84,7 +84,7 @@ spec:
               port: zenoh
             periodSeconds: 10
             failureThreshold: 6
-          # Peak RSS 216 MiB, 3.0 s CPU over a 3-episode run (README.md, "Deployment on Kubernetes").
+          # Peak RSS 216 MiB, 3.0 s CPU over a 3-episode run (docs/deploy-kubernetes.md, "Requests and limits").
           resources:
             requests:
               cpu: 100m

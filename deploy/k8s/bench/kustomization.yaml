@@ -4,7 +4,7 @@
 # volume. Independent of the overlays: it needs only the image.
 #   kubectl apply -k deploy/k8s/bench
 # Change the run with a patch of bench-job.yaml (BENCH_* variables; BENCH_SHARDS must equal completions).
-# Results: one file per shard on the PVC bench-results; README.md, "Deployment on Kubernetes", merges them.
+# Results: one file per shard on the PVC bench-results; docs/deploy-kubernetes.md, "A benchmark across a cluster", merges them.
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 namespace: contextnav

@@ -6,7 +6,7 @@
 #   perception, mapping -> gpu-host      planner, llm-parser -> control-host     (the whole cnav/** space)
 #   sim                 -> robot0        (the robot it stands in for: its own frames, truth, episodes and
 #                                         actions only; it can serve no other robot)
-# It needs Secrets that are never in git (README.md, "Deployment on Kubernetes"; `deploy/make-certs.sh k8s
+# It needs Secrets that are never in git (docs/deploy-kubernetes.md, "TLS on the bus"; `deploy/make-certs.sh k8s
 # DIR` makes the key pairs):
 #   zenoh-router-tls   ca.pem, router.pem, router-key.pem    (the router)
 #   zenoh-client-NAME  ca.pem, client.pem, client-key.pem    (one per service NAME: sim, llm-parser,

@@ -2,7 +2,7 @@
 # of a GPU node pool; everything else runs on any node.
 #   kubectl apply -k deploy/k8s/overlays/gpu
 # Needs the NVIDIA device plugin (or GPU operator) on the pool, and the weights on the PVC
-# perception-weights (README.md, "Deployment on Kubernetes").
+# perception-weights (docs/deploy-kubernetes.md, "Deploy").
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 resources:

@@ -1,4 +1,4 @@
-# The model weights, laid out as deploy/weights/ is for compose (README.md, "Deployment with Docker"):
+# The model weights, laid out as deploy/weights/ is for compose (docs/deploy-docker.md):
 # grounding-dino/, sam/, rt-detr/, qwen2.5-vl/, clip/, goal-clip.pt. Mounted read-only at /weights.
 # The namespace is its own: the base's `namespace:` does not reach an overlay's resources.
 apiVersion: v1
