@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-SERVICE_NAMES = ("router", "sim", "llm_parser", "perception", "mapping", "planner")
+SERVICE_NAMES = ("router", "sim", "llm_parser", "perception", "mapping", "planner", "ros2")
 ALIASES = {"parser": "llm_parser"}
 
 
