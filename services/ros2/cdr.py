@@ -8,7 +8,7 @@ default (0, empty, nested defaults) so that converters only set what they mean.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -42,7 +42,7 @@ def typestore() -> Typestore:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-@lru_cache(maxsize=None)
+@cache
 def type_hash(ros_type: str) -> str:
     """REP-2011 ``RIHS01_<sha256>`` of a type as rmw_zenoh puts it in keys."""
     return typestore().hash_rihs01(ros_type)
@@ -90,7 +90,7 @@ def decode(payload: bytes, ros_type: str) -> Any:
         raise CdrError(f"{ros_type}: payload of {len(payload)} bytes has no CDR header")
     try:
         return typestore().deserialize_cdr(payload, ros_type)
-    except Exception as exc:  # rosbags raises several types for truncated or garbled buffers
+    except Exception as exc:  # noqa: BLE001 - rosbags raises struct, index, value and unicode errors alike
         raise CdrError(f"{ros_type}: {type(exc).__name__}: {exc}") from None
 
 
@@ -103,5 +103,5 @@ def set_stamp(header: Any, t_s: float, frame_id: str) -> None:
     """Set a header's stamp (seconds since the epoch) and frame."""
     sec = int(t_s // 1)
     header.stamp.sec = sec
-    header.stamp.nanosec = min(int(round((t_s - sec) * 1e9)), 999_999_999)
+    header.stamp.nanosec = min(round((t_s - sec) * 1e9), 999_999_999)
     header.frame_id = frame_id

@@ -28,7 +28,6 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-import numpy as np
 from fastapi import FastAPI, HTTPException
 from prometheus_client import Counter
 
@@ -36,7 +35,7 @@ from services.common.bus import Bus, BusSettings, Received, Subscription
 from services.common.http import ServiceState, create_app, serve
 from services.common.keys import Keys
 from services.common.messages import Action, EpisodeStatus, MapLayer, MapState
-from services.common.runtime import Worker, configure_logging, open_service_bus
+from services.common.runtime import Worker, configure_logging
 from services.ros2 import cdr, maps, markers, naming
 from services.ros2.frames import REASONS, FrameAssembler, Refused, StepPacer
 from services.ros2.goals import GoalForwarder, Poster, goal_body, http_poster

@@ -53,7 +53,7 @@ class Settings(ServiceSettings):
         "Largest image (width x height) accepted; bigger ones are refused before any copy"))
 
     @model_validator(mode="after")
-    def _range(self) -> "Settings":
+    def _range(self) -> Settings:
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError("depth_max_m must exceed depth_min_m")
         return self
