@@ -13,13 +13,16 @@ Conventions met here (services/common/geometry.py for ours):
   ``T_world_cam`` is built from the 2-D pose as the simulator builds it.
 
 A set is one colour image, the depth image nearest in stamp (at most ``stamp_skew_max_s`` away), the latest
-camera info and the odometry sample nearest the colour stamp (at most ``pose_skew_max_s`` away). Anything
-else is refused with a reason from :data:`REASONS`; nothing here raises anything but :class:`Refused`.
+camera info and the odometry sample nearest the colour stamp (at most ``pose_skew_max_s`` away). Streams
+arrive independently, so a colour image whose depth or pose is missing is held for ``sync_wait_s`` (its
+partners may still be on the way) before it is refused. Anything else is refused with a reason from
+:data:`REASONS`; nothing here raises anything but :class:`Refused`.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -125,6 +128,11 @@ def pose_of(odom: Any) -> Pose2D:
 class _Timed:
     t_s: float
     value: Any
+    received_s: float = 0.0
+
+
+# Refusals that a partner message still on its way can cure: the colour image is held, not yet refused.
+_WAITABLE = ("no_camera_info", "no_depth", "unsynced", "no_pose", "stale_pose")
 
 
 class FrameAssembler:
@@ -141,8 +149,10 @@ class FrameAssembler:
         self._last_color_s: float | None = None
 
     # ---- inputs (each raises Refused for a message that cannot be used at all) ------------------------
-    def on_color(self, img: Any) -> None:
-        self._colors.append(_Timed(cdr.stamp_s(img.header), rgb_of(img, self.settings.max_image_px)))
+    def on_color(self, img: Any, received_s: float | None = None) -> None:
+        """``received_s``: monotonic arrival time (default now), from which the partners are waited for."""
+        self._colors.append(_Timed(cdr.stamp_s(img.header), rgb_of(img, self.settings.max_image_px),
+                                   time.monotonic() if received_s is None else received_s))
 
     def on_depth(self, img: Any) -> None:
         self._depths.append(_Timed(cdr.stamp_s(img.header), depth_of(img, self.settings.max_image_px)))
@@ -158,15 +168,26 @@ class FrameAssembler:
         """True when a colour image newer than the last one used (or refused) is waiting."""
         return bool(self._colors) and (self._last_color_s is None or self._colors[-1].t_s > self._last_color_s)
 
-    def frame(self, step: int) -> tuple[Frame, dict[str, np.ndarray]]:
-        """The frame of the newest colour image as step ``step``; :class:`Refused` when no valid set exists.
-
-        The colour image is used up either way, so one bad set is refused (and counted) once.
+    def frame(self, step: int, now_s: float | None = None) -> tuple[Frame, dict[str, np.ndarray]] | None:
+        """The frame of the newest colour image as step ``step``; None while its depth or pose may still come
+        (``sync_wait_s`` after its arrival; ``now_s`` monotonic, default now); :class:`Refused` when no valid
+        set exists. The colour image is used up either way, so one bad set is refused (and counted) once.
         """
         if not self.has_new():
             raise Refused("no_depth", "no new colour image")
         color = self._colors[-1]
+        try:
+            out = self._pair(color, step)
+        except Refused as exc:
+            now_s = time.monotonic() if now_s is None else now_s
+            if exc.reason in _WAITABLE and now_s - color.received_s < self.settings.sync_wait_s:
+                return None
+            self._last_color_s = color.t_s
+            raise
         self._last_color_s = color.t_s
+        return out
+
+    def _pair(self, color: _Timed, step: int) -> tuple[Frame, dict[str, np.ndarray]]:
         if self._camera is None:
             raise Refused("no_camera_info", "no camera_info received yet")
         if not self._depths:

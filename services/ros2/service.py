@@ -125,7 +125,7 @@ class Ros2Service:
     # ---- ROS 2 in -------------------------------------------------------------------------------------
     def _ros_inputs(self) -> bool:
         busy = False
-        handlers = {T_COLOR: self.assembler.on_color, T_DEPTH: self.assembler.on_depth,
+        handlers = {T_DEPTH: self.assembler.on_depth,
                     T_INFO: self.assembler.on_camera_info, T_ODOM: self.assembler.on_odometry, T_GOAL: self._on_goal}
         for topic, sub in self.ros_subs.items():
             while (s := sub.get()) is not None:
@@ -134,7 +134,10 @@ class Ros2Service:
                 if msg is None:
                     continue
                 try:
-                    handlers[topic](msg)
+                    if topic == T_COLOR:      # its arrival time starts the wait for its partners
+                        self.assembler.on_color(msg, s.received_s)
+                    else:
+                        handlers[topic](msg)
                 except Refused as exc:
                     self.refuse(exc.reason, sub.fq_topic, str(exc))
         return busy
@@ -151,10 +154,13 @@ class Ros2Service:
         if not (self.assembler.has_new() and self.pacer.due(now)):
             return False
         try:
-            frame, arrays = self.assembler.frame(self.pacer.next_step)
+            got = self.assembler.frame(self.pacer.next_step, now)
         except Refused as exc:
             self.refuse(exc.reason, self.node.fq(T_COLOR), str(exc))
             return True
+        if got is None:      # partners of the newest colour image may still be on their way
+            return False
+        frame, arrays = got
         self.frames_pub.put(frame, arrays, {"rgb": self.settings.rgb_encoding, "depth": "lz4"})
         self.pacer.sent(now)
         self.frames_sent += 1

@@ -41,6 +41,8 @@ class Settings(ServiceSettings):
     pose_skew_max_s: float = Field(default=0.1, gt=0, le=2.0, description=(
         "Largest difference between the image stamp and the nearest odometry stamp; beyond it the pose is "
         "stale and the set is refused, s"))
+    sync_wait_s: float = Field(default=0.2, ge=0, le=5.0, description=(
+        "How long a colour image waits for its depth and odometry partners before it is refused, s"))
     frame_period_s: float = Field(default=0.5, gt=0, le=60, description=(
         "When no Action for the last frame came back within this time, the newest set goes out as the next "
         "step anyway (a planner that restarted, a dropped action), s"))

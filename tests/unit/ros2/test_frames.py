@@ -14,6 +14,7 @@ from services.ros2.frames import FrameAssembler, Refused, StepPacer, camera_of, 
 from services.ros2.settings import Settings
 
 W, H = 16, 12
+LATER = 1e12     # a monotonic time long after every arrival: no set is held back any more
 
 
 def image(encoding: str, arr: np.ndarray, t_s: float = 10.0, pad: int = 0, bigendian: bool = False):
@@ -137,7 +138,7 @@ def test_a_synchronised_set_makes_a_frame() -> None:
     # The colour image is used up: the same set is never sent twice.
     assert not a.has_new()
     with pytest.raises(Refused):
-        a.frame(5)
+        a.frame(5, now_s=LATER)
 
 
 def test_nearest_depth_and_pose_are_picked() -> None:
@@ -165,8 +166,26 @@ def test_each_bad_set_is_refused_with_its_reason(case: str, reason: str) -> None
         a.on_depth(image("16UC1", dm, 10.2 if case == "skew" else 10.0))
     a.on_color(image("rgb8", rgb_img(), 10.0))
     with pytest.raises(Refused) as e:
-        a.frame(0)
+        a.frame(0, now_s=LATER)
     assert e.value.reason == reason
+
+
+def test_a_colour_image_waits_for_partners_still_on_their_way() -> None:
+    a = _assembler(sync_wait_s=0.2)
+    a.on_camera_info(info())
+    a.on_odometry(odom(0.0, 0.0, 0.0, 10.0))
+    a.on_depth(image("16UC1", depth_mm(), 9.0))            # an old depth only
+    a.on_color(image("rgb8", rgb_img(), 10.0), received_s=100.0)
+    assert a.frame(0, now_s=100.1) is None and a.has_new()  # held, not refused
+    a.on_depth(image("16UC1", depth_mm(), 10.01))
+    frame, _ = a.frame(0, now_s=100.15)
+    assert frame.step == 0
+    # Its partner never comes: refused once the wait is over.
+    a.on_color(image("rgb8", rgb_img(), 12.0), received_s=200.0)
+    assert a.frame(1, now_s=200.1) is None
+    with pytest.raises(Refused) as e:
+        a.frame(1, now_s=200.3)
+    assert e.value.reason == "unsynced" and not a.has_new()
 
 
 def test_pacer_waits_for_the_last_steps_action_or_the_period() -> None:
