@@ -335,10 +335,12 @@ def test_camera_and_odometry_become_frames_in_lock_step(stack) -> None:
     assert T[:3, 1].tolist() == pytest.approx([0.0, 0.0, -1.0])
     assert a["rgb"].shape == (H, W, 3) and a["rgb"][0, 0].tolist() == [0, 0, 255]     # bgr8 became rgb
     assert a["depth"].dtype == np.uint16 and int(a["depth"][5, 5]) == 1234
-    # Lock-step: no next frame before the planner's action for step 0, then step 1.
+    # Lock-step: no next frame before the planner's action for step 0 (one of another episode does not
+    # count), then step 1.
     _set(checker, t0 + 0.2, x_m=1.75)
-    assert frames.get(timeout_s=1.0) is None
     assert actions.wait_matched(10.0)
+    actions.put(Action(episode_id="another", step=0, robot=ROBOT, action=ActionType.FORWARD))
+    assert frames.get(timeout_s=1.0) is None
     actions.put(Action(episode_id=EPISODE, step=0, robot=ROBOT, action=ActionType.FORWARD))
     f1 = frames.get(timeout_s=20)
     assert f1 is not None and f1.msg.step == 1 and f1.msg.pose.x_m == 1.75
@@ -384,8 +386,13 @@ def test_bad_input_is_refused_counted_and_survived(stack) -> None:
 
 
 def test_goal_topic_posts_to_the_planner(stack) -> None:
-    _, _, checker, posted = stack
+    client, _, checker, posted = stack
     checker.put(checker.key("contextnav/goal", "std_msgs/msg/String"),
                 checker.encode("std_msgs/msg/String", {"data": "the white bed next to the window"}))
     eventually(lambda: posted.bodies, "a goal posted")
     assert posted.bodies[-1] == {"text": "the white bed next to the window", "robot": ROBOT}
+    n = _refused(client, "malformed")
+    checker.put(checker.key("contextnav/goal", "std_msgs/msg/String"), checker.encode("std_msgs/msg/String",
+                                                                                      {"data": "  "}))
+    eventually(lambda: _refused(client, "malformed") > n, "an empty goal refused")
+    assert len(posted.bodies) == 1

@@ -10,6 +10,7 @@ import pytest
 from services.common.messages import EpisodeState, EpisodeStatus, GridInfo, InstanceSummary, Rejection
 from services.ros2 import cdr, maps, markers
 from services.ros2.goals import goal_body
+from tests.helpers import eventually
 
 
 def test_occupancy_values_and_axes() -> None:
@@ -85,3 +86,30 @@ def test_goal_bodies() -> None:
     for bad in ("", "   ", "{not json", "x" * 9000):
         with pytest.raises(ValueError):
             goal_body(bad, "r0")
+
+
+def test_goal_forwarder_keeps_the_newest_when_the_planner_is_slow() -> None:
+    import threading
+
+    from services.ros2.goals import GoalForwarder
+
+    gate, seen = threading.Event(), []
+
+    def post(body: dict) -> int:
+        gate.wait(5.0)
+        seen.append(body["text"])
+        return 201 if body["text"] != "bad" else 422
+
+    fwd = GoalForwarder(post, maxsize=2)
+    try:
+        fwd.submit({"text": "first"})
+        eventually(lambda: fwd._q.qsize() == 0, "the thread took the first goal and waits in post")
+        for t in ("a", "b", "bad"):
+            fwd.submit({"text": t})                              # "a" is pushed out by "bad"
+        gate.set()
+        eventually(lambda: fwd.posted + fwd.failed == 4, "every goal posted or counted as failed")
+        assert seen == ["first", "b", "bad"]
+        assert (fwd.posted, fwd.failed, fwd.last_status) == (2, 2, 422)
+    finally:
+        gate.set()
+        fwd.close()
