@@ -34,8 +34,10 @@ from stack.profiles import PROFILE_ENV, PROFILES
 log = logging.getLogger("stack.launcher")
 
 START_ORDER: tuple[str, ...] = ("sim", "llm_parser", "perception", "mapping", "planner")
+# Started only when asked for (``up --ros2``), after the planner whose /goals they post to.
+OPTIONAL_SERVICES: tuple[str, ...] = ("ros2",)
 ENV_PREFIX = {"sim": "SIM", "llm_parser": "LLM_PARSER", "perception": "PERCEPTION", "mapping": "MAPPING",
-              "planner": "PLANNER"}
+              "planner": "PLANNER", "ros2": "ROS2"}
 
 
 class LaunchError(RuntimeError):
@@ -149,10 +151,11 @@ class Launcher:
         self.run_dir = Path(run_dir).resolve()
         self.zenoh_port = zenoh_port
         self.ports = {**DEFAULT_PORTS, **(ports or {})}
-        unknown = [s for s in services if s not in START_ORDER]
+        known = START_ORDER + OPTIONAL_SERVICES
+        unknown = [s for s in services if s not in known]
         if unknown:
-            raise LaunchError(f"unknown service(s) {unknown}; known: {', '.join(START_ORDER)}")
-        self.services = tuple(s for s in START_ORDER if s in services)
+            raise LaunchError(f"unknown service(s) {unknown}; known: {', '.join(known)}")
+        self.services = tuple(s for s in known if s in services)
         if profile is not None and profile not in PROFILES:
             raise LaunchError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
         # The simulator reads its own CNAV_SIM_SENSOR_PROFILE before the shared variable: a profile asked for

@@ -20,6 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for each /health")
     p.add_argument("--profile", choices=PROFILES, default=DEFAULT_PROFILE,
                    help=f"perception profile of the simulator and perception (default {DEFAULT_PROFILE})")
+    p.add_argument("--ros2", action="store_true", help="also start the ROS 2 face (services/ros2, docs/ros2.md) "
+                                                       "for the robot CNAV_ROBOT on domain ROS_DOMAIN_ID")
     p.add_argument("--demo", action="store_true", help="once up, run one demo episode and write its report "
                                                        "to RUN_DIR/demo/ (what `make run` does)")
     p.set_defaults(func=run_up)
@@ -51,6 +53,8 @@ def _detach(args: argparse.Namespace) -> int:
         cmd += ["--zenoh-port", str(args.zenoh_port)]
     if args.only:
         cmd += ["--only", *args.only]
+    if args.ros2:
+        cmd += ["--ros2"]
     log_path = run_dir / "launcher.log"
     with open(log_path, "ab") as log:
         sup = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -91,7 +95,8 @@ def run_up(args: argparse.Namespace) -> int:
     zport, ports = stack_ports(args.port_offset)
     zport = args.zenoh_port or zport
     try:
-        launcher = Launcher(args.run_dir, zport, ports, tuple(args.only or START_ORDER),
+        services = tuple(args.only or START_ORDER) + (("ros2",) if args.ros2 else ())
+        launcher = Launcher(args.run_dir, zport, ports, services,
                             health_timeout_s=args.timeout, profile=args.profile)
         print(f"starting Context-Nav stack (logs in {launcher.run_dir}/logs)", flush=True)
         stack = launcher.up()

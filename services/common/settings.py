@@ -20,7 +20,7 @@ LOOPBACK = "127.0.0.1"
 
 # Default HTTP ports of the local topology (compose uses the same).
 DEFAULT_PORTS: dict[str, int] = {"planner": 8000, "sim": 8001, "llm_parser": 8002, "perception": 8003,
-                                 "mapping": 8004}
+                                 "mapping": 8004, "ros2": 8005}
 DEFAULT_ZENOH_PORT = 7447
 
 

@@ -56,6 +56,8 @@ def test_bench_bus_quick_json():
     ("planner", {"CNAV_ZENOH_MODE": "bogus"}, "CNAV_ZENOH_MODE='bogus'"),
     ("router", {"CNAV_ROUTER_PORT": "x"}, "CNAV_ROUTER_PORT='x'"),
     ("mapping", {"CNAV_REQUIRE_TOKEN": "1"}, "CNAV_API_TOKEN is missing"),
+    # ROS's own variable, named as the user set it
+    ("ros2", {"ROS_DOMAIN_ID": "300"}, "ROS_DOMAIN_ID='300'"),
 ])
 def test_serve_with_bad_settings_is_one_line_naming_the_variable(service, env, named):
     import os
