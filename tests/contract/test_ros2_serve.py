@@ -22,9 +22,9 @@ def test_serve_ros2_process_uses_ros_domain_id_and_robot(tmp_path) -> None:
     env = {**os.environ, "CNAV_ROBOT": "bot_7", "ROS_DOMAIN_ID": "7", "CNAV_ROS2_HTTP_PORT": str(http),
            "CNAV_ZENOH_MODE": "peer", "CNAV_ZENOH_LISTEN": f"tcp/127.0.0.1:{zport}", "CNAV_ZENOH_CONNECT": "[]",
            "PYTHONPATH": os.getcwd()}
-    log = open(tmp_path / "ros2.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "contextnav.cli", "serve", "ros2"], env=env, stdout=log,
-                            stderr=subprocess.STDOUT, start_new_session=True)
+    with open(tmp_path / "ros2.log", "wb") as log:      # the child keeps its own copy of the descriptor
+        proc = subprocess.Popen([sys.executable, "-m", "contextnav.cli", "serve", "ros2"], env=env, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
     try:
         def ready():
             try:
@@ -44,7 +44,6 @@ def test_serve_ros2_process_uses_ros_domain_id_and_robot(tmp_path) -> None:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(5)
-        log.close()
     assert proc.returncode in (0, -signal.SIGTERM)
 
 
