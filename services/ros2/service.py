@@ -65,7 +65,9 @@ class Ros2Service:
         robot = settings.robot
         k = Keys(robot)
         self.episode_id = settings.episode_id or f"ros2-{robot}-{int(time.time())}"
-        self.node = RosNode(bus._s(), settings.domain_id, f"/{robot}", settings.node_name)
+        if bus.session is None:
+            raise RuntimeError("the ros2 adapter needs an open bus")
+        self.node = RosNode(bus.session, settings.domain_id, f"/{robot}", settings.node_name)
         n = self.node
         self.pub_map = n.publisher(T_MAP, cdr.OCCUPANCY_GRID, naming.MAP_QOS)
         self.pub_value = n.publisher(T_VALUE, cdr.OCCUPANCY_GRID, naming.MAP_QOS)
