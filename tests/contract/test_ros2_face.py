@@ -5,8 +5,10 @@ The checker side is independent of the adapter's own naming and CDR code:
 * ``zenoh-ros2-sdk`` (an rmw_zenoh-compatible pure-Python node) lists the topics from the liveliness
   tokens as ``ros2 topic list -t`` does, builds the data key expressions, computes each type's RIHS01
   hash with its own REP-2011 code and parses the QoS strings and attachments;
-* ``mcap-ros2-support`` decodes what the adapter publishes and encodes what the "robot" publishes. The
-  adapter's CDR is rosbags'; the SDK's decoding is rosbags' too, so it is not used for payloads.
+* ``mcap-ros2-support`` decodes what the adapter publishes and encodes what the "robot" publishes, and
+  ``pycdr2`` (Cyclone DDS's IDL layer, message types written out below from the .msg definitions) decodes
+  the map a second time. The adapter's CDR is rosbags'; the SDK's decoding is rosbags' too, so it is not
+  used for payloads.
 
 The message definitions handed to both (offline) are the standard Jazzy ones as rosbags lists them; the
 unit tests pin their RIHS01 hashes to the published ones, so a wrong definition would fail there.
@@ -52,6 +54,7 @@ from services.ros2.service import build_app
 from services.ros2.settings import Settings
 from stack.launcher import free_port
 from tests.helpers import eventually
+from tests.ros2_idl import OccupancyGrid
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -226,6 +229,9 @@ def test_map_latched_and_decoded_by_an_independent_cdr(stack) -> None:
     assert (msg.info.origin.position.x, msg.info.origin.position.y, msg.info.origin.orientation.w) == (-2.0, 1.0, 1.0)
     # Row 0 (y = 1.0 m) first, x growing along a row; the obstacle at row 1, column 4.
     assert list(msg.data) == [0, 0, 0, 0, 0, 0, 0, 0, 0, 100, -1, -1, -1, -1, -1]
+    second = OccupancyGrid.deserialize(sample.payload.to_bytes())
+    assert (second.header.frame_id, second.info.width, second.info.height) == ("odom", 5, 3)
+    assert second.info.origin.position.x == -2.0 and list(second.data) == list(msg.data)
     att = Attachment.from_bytes(sample.attachment.to_bytes())
     assert att.sequence_id >= 1 and len(att.gid) == 16 and abs(att.timestamp_ns - time.time_ns()) < 60e9
     vkey = checker.key("contextnav/value_map", "nav_msgs/msg/OccupancyGrid")

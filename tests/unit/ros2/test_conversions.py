@@ -91,6 +91,8 @@ def test_goal_bodies() -> None:
 def test_goal_forwarder_keeps_the_newest_when_the_planner_is_slow() -> None:
     import threading
 
+    import httpx
+
     from services.ros2.goals import GoalForwarder
 
     gate, seen = threading.Event(), []
@@ -98,6 +100,8 @@ def test_goal_forwarder_keeps_the_newest_when_the_planner_is_slow() -> None:
     def post(body: dict) -> int:
         gate.wait(5.0)
         seen.append(body["text"])
+        if body["text"] == "unreachable":
+            raise httpx.ConnectError("planner down")
         return 201 if body["text"] != "bad" else 422
 
     fwd = GoalForwarder(post, maxsize=2)
@@ -110,6 +114,10 @@ def test_goal_forwarder_keeps_the_newest_when_the_planner_is_slow() -> None:
         eventually(lambda: fwd.posted + fwd.failed == 4, "every goal posted or counted as failed")
         assert seen == ["first", "b", "bad"]
         assert (fwd.posted, fwd.failed, fwd.last_status) == (2, 2, 422)
+        fwd.submit({"text": "unreachable"})     # a planner that cannot be reached: counted, the thread lives on
+        eventually(lambda: fwd.failed == 3, "the unreachable planner counted")
+        fwd.submit({"text": "after"})
+        eventually(lambda: fwd.posted == 3, "a goal posted after the failure")
     finally:
         gate.set()
         fwd.close()
