@@ -83,6 +83,27 @@ def test_bench_mapping_run() -> None:
         bench_mapping._main(argparse.Namespace(frames=0, instances=5, seed=3, json=True))
 
 
+def _mapping_args(**kw) -> argparse.Namespace:
+    base = dict(frames=30, instances=50, seed=7, json=True, width_px=160, height_px=120, episode="box", steps=6,
+                profile="clean", baseline=["reuse_derived=false"])
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_bench_mapping_episode_compares_two_settings(capsys) -> None:
+    assert bench_mapping._main(_mapping_args()) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out["settings"]) == ["before", "after"] and out["baseline"] == {"reuse_derived": "false"}
+    for row in out["settings"].values():
+        assert row["steps"] == 6 and 0 < row["process_cpu_ms"]["median"] <= row["process_cpu_ms"]["p95"]
+        assert {"total_ms", "obstacle_ms", "rooms_ms"} <= set(row["stages"])
+    assert out["load_1m"] >= 0
+    assert bench_mapping._main(_mapping_args(json=False, baseline=[])) == 0
+    assert "after median" in capsys.readouterr().out
+    for bad in (dict(steps=0), dict(baseline=["no_such_field=1"]), dict(baseline=["reuse_derived"])):
+        with pytest.raises(CliError):
+            bench_mapping._main(_mapping_args(**bad))
+
+
 def test_bench_perception_sim_backend(capsys) -> None:
     kw = {"backend": "sim", "size": "tiny", "device": "auto", "frames": 2, "warmup": 1, "width": 160, "height": 120,
           "seed": 0}
