@@ -11,6 +11,8 @@ off the frontier, in unknown space or an obstacle), and its value is the best va
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import cv2
 import numpy as np
 
@@ -34,27 +36,38 @@ def frontier_cells(navigable: np.ndarray, explored: np.ndarray, solid: np.ndarra
     return cells.astype(np.uint8)
 
 
-def find_frontiers(navigable: np.ndarray, explored: np.ndarray, value: np.ndarray, conf: np.ndarray,
-                   spec: GridSpec, *, min_cells: int, value_radius_m: float, solid: np.ndarray | None = None,
-                   agent_cell: tuple[int, int] | None = None, room_of=None) -> tuple[list[Frontier], np.ndarray]:
-    """Frontier groups of a window. Returns (frontiers, label image int32 with the frontier id, -1 none).
+@dataclass
+class FrontierGroups:
+    """The geometry of a window's frontiers, apart from their values: it depends on the navigable,
+    explored and solid layers and the agent's cell only, so it can be kept while those do not change.
 
-    ``solid``: wall/obstacle cells (uint8); ``agent_cell``: the agent's (row, col) in the window, to keep
-    reachable frontiers only; ``room_of(x, y) -> int`` gives each frontier's room id.
-    """
+    ``comp`` component image (int32, 0 none), ``lut`` component -> frontier id (-1 dropped), and per kept
+    frontier its size (cells) and waypoint (row, col) in the window."""
+
+    comp: np.ndarray
+    lut: np.ndarray
+    sizes: list[int] = field(default_factory=list)
+    waypoints: list[tuple[int, int]] = field(default_factory=list)
+
+    @property
+    def labels(self) -> np.ndarray:
+        """Frontier id per cell (int32, -1 none)."""
+        return self.lut[self.comp]
+
+
+def frontier_groups(navigable: np.ndarray, explored: np.ndarray, *, min_cells: int,
+                    solid: np.ndarray | None = None, agent_cell: tuple[int, int] | None = None) -> FrontierGroups:
+    """Group a window's frontier cells (8-connected, at least ``min_cells``) and pick each group's
+    waypoint; ``solid`` and ``agent_cell`` as in :func:`find_frontiers`."""
     cells = frontier_cells(navigable, explored, solid)
     if agent_cell is not None and 0 <= agent_cell[0] < cells.shape[0] and 0 <= agent_cell[1] < cells.shape[1] \
             and navigable[agent_cell] > 0:
         _, reach = cv2.connectedComponents(navigable.astype(np.uint8), connectivity=8)
         cells &= (reach == reach[agent_cell]).astype(np.uint8)
-    labels_img = np.full(cells.shape, -1, np.int32)
     if not cells.any():
-        return [], labels_img
+        return FrontierGroups(np.zeros(cells.shape, np.int32), np.full(1, -1, np.int32))
     n, comp, stats, cents = cv2.connectedComponentsWithStats(cells, connectivity=8)
-    r = cells_of(spec, value_radius_m)
-    seen = conf > 0
-    out: list[Frontier] = []
-    lut = np.full(n, -1, np.int32)
+    groups = FrontierGroups(comp, np.full(n, -1, np.int32))
     for c in range(1, n):
         size = int(stats[c, cv2.CC_STAT_AREA])
         if size < min_cells:
@@ -64,15 +77,38 @@ def find_frontiers(navigable: np.ndarray, explored: np.ndarray, value: np.ndarra
         ii, jj = ii + rows.start, jj + cols.start
         cx, cy = cents[c]  # (col, row)
         k = int(np.argmin((jj - cx) ** 2 + (ii - cy) ** 2))
-        wi, wj = int(ii[k]), int(jj[k])
-        i0, i1 = max(0, wi - r), min(cells.shape[0], wi + r + 1)
-        j0, j1 = max(0, wj - r), min(cells.shape[1], wj + r + 1)
+        groups.lut[c] = len(groups.sizes)
+        groups.sizes.append(size)
+        groups.waypoints.append((int(ii[k]), int(jj[k])))
+    return groups
+
+
+def score_frontiers(groups: FrontierGroups, value: np.ndarray, conf: np.ndarray, spec: GridSpec, *,
+                    value_radius_m: float, room_of=None) -> list[Frontier]:
+    """Each group as a :class:`Frontier`: the best seen value within ``value_radius_m`` of its waypoint,
+    and its room from ``room_of(x, y) -> int``."""
+    r = cells_of(spec, value_radius_m)
+    seen = conf > 0
+    out: list[Frontier] = []
+    for fid, (size, (wi, wj)) in enumerate(zip(groups.sizes, groups.waypoints)):
+        i0, i1 = max(0, wi - r), min(value.shape[0], wi + r + 1)
+        j0, j1 = max(0, wj - r), min(value.shape[1], wj + r + 1)
         gi, gj = np.ogrid[i0:i1, j0:j1]
         disk_ = ((gi - wi) ** 2 + (gj - wj) ** 2 <= r * r) & seen[i0:i1, j0:j1]
         val = float(value[i0:i1, j0:j1][disk_].max()) if disk_.any() else 0.0
         x, y = spec.to_world(wi, wj)
-        fid = len(out)
-        lut[c] = fid
         out.append(Frontier(id=fid, x_m=float(x), y_m=float(y), size_cells=size, value=val,
                             room_id=room_of(float(x), float(y)) if room_of else -1))
-    return out, lut[comp]
+    return out
+
+
+def find_frontiers(navigable: np.ndarray, explored: np.ndarray, value: np.ndarray, conf: np.ndarray,
+                   spec: GridSpec, *, min_cells: int, value_radius_m: float, solid: np.ndarray | None = None,
+                   agent_cell: tuple[int, int] | None = None, room_of=None) -> tuple[list[Frontier], np.ndarray]:
+    """Frontier groups of a window. Returns (frontiers, label image int32 with the frontier id, -1 none).
+
+    ``solid``: wall/obstacle cells (uint8); ``agent_cell``: the agent's (row, col) in the window, to keep
+    reachable frontiers only; ``room_of(x, y) -> int`` gives each frontier's room id.
+    """
+    groups = frontier_groups(navigable, explored, min_cells=min_cells, solid=solid, agent_cell=agent_cell)
+    return score_frontiers(groups, value, conf, spec, value_radius_m=value_radius_m, room_of=room_of), groups.labels

@@ -18,11 +18,11 @@ import numpy as np
 from services.common.codec import CodecError, depth_from_wire
 from services.common.geometry import GridSpec, Intrinsics, backproject
 from services.common.messages import Detections, Frame, Frontier, MapState, Pose2D, Room
-from services.mapping.frontiers import find_frontiers
+from services.mapping.frontiers import FrontierGroups, frontier_groups, score_frontiers
 from services.mapping.grid import MapGrid, Window, area_m2, grid_info, sub_spec
 from services.mapping.instances import InstanceMap, observe
 from services.mapping.obstacles import ObstacleMap
-from services.mapping.rooms import RoomSegmentation, segment_rooms
+from services.mapping.rooms import RoomSegmentation, room_barrier, segment_rooms
 from services.mapping.settings import MapParams
 from services.mapping.value_map import ValueMap, view_confidence
 from services.mapping.walls import WallMap, find_wall_planes, gate_wall_points, voxel_down
@@ -116,6 +116,11 @@ class Mapper:
         self.caption: str | None = None
         self.version = 0
         self._derived: tuple[int, Derived] | None = None
+        # reuse_derived: each derived piece with the key of the inputs it was computed from.
+        self._nav: tuple[tuple, np.ndarray, np.ndarray, np.ndarray] | None = None   # nav, walls, obstacle
+        self._closed: tuple[int, Window, np.ndarray] | None = None
+        self._rooms: tuple[tuple, RoomSegmentation] | None = None
+        self._groups: tuple[tuple, FrontierGroups] | None = None
         self.frames = 0
         self.wall_runs = 0      # frames whose wall points went through RANSAC
         self.wall_skips = 0     # frames with too little new surface for it
@@ -218,33 +223,69 @@ class Mapper:
         if self._derived is not None and self._derived[0] == self.version:
             return self._derived[1]
         p = self.params
+        reuse = p.reuse_derived
         win = self.grid.crop(p.crop_margin_m)
         spec = sub_spec(self.spec, win)
+        ai, aj = spec.to_cell(self.pose.x_m, self.pose.y_m)
+        agent = (int(ai), int(aj))
+        ob, wl = self.obstacles, self.walls
+        # What each piece is computed from; a piece whose inputs kept their versions is kept.
+        geo_key = (win, ob.explored_version, ob.obstacle_version, wl.version, agent)
+        room_key = (win, ob.explored_version, wl.version)
         t0 = time.perf_counter()
-        explored = self.obstacles.explored[win.slices]
-        walls = self.walls.walls(win)
-        nav = self.obstacles.navigable(win, p.agent_radius_m, (self.pose.x_m, self.pose.y_m), extra_obstacles=walls)
+        explored = ob.explored[win.slices]
+        if reuse and self._nav is not None and self._nav[0] == geo_key:
+            _, nav, walls, obstacle = self._nav
+        else:
+            walls = wl.walls(win)
+            obstacle = ob.obstacle(win)
+            nav = ob.navigable(win, p.agent_radius_m, (self.pose.x_m, self.pose.y_m), extra_obstacles=walls)
+            self._nav = (geo_key, nav, walls, obstacle)
         t_nav = _ms(t0)
         t0 = time.perf_counter()
-        seg, self.next_room_id = segment_rooms(
-            explored, self.walls.barrier(win), self.walls.orientation(win), spec, p.door_max_m, p.room_min_m2,
-            previous=self.room_labels[win.slices], next_id=self.next_room_id)
-        self.room_labels[win.slices] = seg.labels
+        if reuse and self._rooms is not None and self._rooms[0] == room_key:
+            seg = self._rooms[1]
+        else:
+            seg, self.next_room_id = segment_rooms(
+                explored, wl.barrier(win), wl.orientation(win), spec, p.door_max_m, p.room_min_m2,
+                previous=self.room_labels[win.slices], next_id=self.next_room_id,
+                closed=self._room_barrier(win, spec) if reuse else None)
+            self.room_labels[win.slices] = seg.labels
+            self._rooms = (room_key, seg)
         t_rooms = _ms(t0)
         t0 = time.perf_counter()
         value, conf = self.values.crop(win)
-        obstacle = self.obstacles.obstacle(win)
-        ai, aj = spec.to_cell(self.pose.x_m, self.pose.y_m)
-        fronts, flabels = find_frontiers(nav, explored, value, conf, spec, min_cells=p.frontier_min_cells,
-                                         value_radius_m=p.frontier_value_radius_m,
-                                         solid=self.walls.barrier(win) | obstacle, agent_cell=(int(ai), int(aj)),
-                                         room_of=seg.room_at)
+        if reuse and self._groups is not None and self._groups[0] == geo_key:
+            groups = self._groups[1]
+        else:
+            groups = frontier_groups(nav, explored, min_cells=p.frontier_min_cells,
+                                     solid=wl.barrier(win) | obstacle, agent_cell=agent)
+            self._groups = (geo_key, groups)
+        # Values change with every frame's similarity: scored every time, on the kept groups.
+        fronts = score_frontiers(groups, value, conf, spec, value_radius_m=p.frontier_value_radius_m,
+                                 room_of=seg.room_at)
         t_front = _ms(t0)
         d = Derived(win, spec, nav, explored, obstacle, walls, seg, fronts,
-                    flabels, np.where(conf > 0, value, 0.0).astype(np.float16),
+                    groups.labels, np.where(conf > 0, value, 0.0).astype(np.float16),
                     {"navigable_ms": t_nav, "rooms_ms": t_rooms, "frontiers_ms": t_front})
         self._derived = (self.version, d)
         return d
+
+    def _room_barrier(self, win: Window, spec: GridSpec) -> np.ndarray:
+        """:func:`room_barrier` of ``win``, recomputed only when the walls changed: it lies inside the
+        walls' box, which every crop window contains, and crop windows only grow, so a kept one is
+        pasted into the larger window."""
+        c = self._closed
+        if c is not None and c[0] == self.walls.version:
+            old = c[1]
+            if win.i0 <= old.i0 and win.j0 <= old.j0 and win.i1 >= old.i1 and win.j1 >= old.j1:
+                out = np.zeros(win.shape, np.uint8)
+                out[old.i0 - win.i0:old.i1 - win.i0, old.j0 - win.j0:old.j1 - win.j0] = c[2]
+                self._closed = (c[0], win, out)
+                return out
+        out = room_barrier(self.walls.barrier(win), self.walls.orientation(win), spec, self.params.door_max_m)
+        self._closed = (self.walls.version, win, out)
+        return out
 
     def instance_labels(self, d: Derived) -> np.ndarray:
         """Top-down footprint of every landmark (int32 instance id, -1 none) in the derived window."""

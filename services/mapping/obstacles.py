@@ -33,6 +33,10 @@ class ObstacleMap:
         self.max_range_m = max_range_m
         self.hits = np.zeros(grid.spec.shape, np.uint16)
         self.explored = np.zeros(grid.spec.shape, np.uint8)
+        # Bumped only when a layer really changes (a cell newly explored, a cell newly an obstacle), so
+        # derived layers can be kept while a frame adds nothing new (looking at known space).
+        self.explored_version = 0
+        self.obstacle_version = 0
 
     @property
     def spec(self) -> GridSpec:
@@ -60,7 +64,10 @@ class ObstacleMap:
             ok = spec.inside(i, j)
             flat = np.unique(i[ok] * spec.cols + j[ok])
             h = self.hits.reshape(-1)
-            h[flat] = np.minimum(h[flat].astype(np.int32) + 1, 65535).astype(np.uint16)
+            before = h[flat]
+            if np.any(before == self.min_hits - 1):
+                self.obstacle_version += 1  # some cell reaches the obstacle count with this frame
+            h[flat] = np.minimum(before.astype(np.int32) + 1, 65535).astype(np.uint16)
         # ---- explored fan: farthest point per image column, capped at the range
         order = np.lexsort((dist, columns))
         cols_sorted = columns[order]
@@ -87,7 +94,10 @@ class ObstacleMap:
         ii, jj = np.nonzero(local)
         if len(ii) == 0:
             return
-        self.explored[win.slices] |= local
+        region = self.explored[win.slices]
+        if np.any(local > region):
+            self.explored_version += 1
+        region |= local
         self.grid.grow_box(int(ii.min()) + win.i0, int(ii.max()) + win.i0,
                            int(jj.min()) + win.j0, int(jj.max()) + win.j0)
 

@@ -64,10 +64,22 @@ class RoomSegmentation:
     labels: np.ndarray
     areas_m2: dict[int, float] = field(default_factory=dict)
     centroids_m: dict[int, tuple[float, float]] = field(default_factory=dict)
+    # Answers of room_at: a segmentation kept over several steps is asked about the same landmark
+    # centres every step. The labels are never written after the segmentation is made.
+    _memo: dict[tuple[float, float, float], int] = field(default_factory=dict, repr=False)
 
     def room_at(self, x_m: float, y_m: float, search_m: float = 0.5) -> int:
         """Room id at a point; if the point is on a wall or unexplored, the most common room within
         ``search_m`` (objects stand against walls); -1 if none."""
+        key = (x_m, y_m, search_m)
+        got = self._memo.get(key)
+        if got is None:
+            if len(self._memo) > 4096:
+                self._memo.clear()
+            got = self._memo[key] = self._room_at(x_m, y_m, search_m)
+        return got
+
+    def _room_at(self, x_m: float, y_m: float, search_m: float) -> int:
         i, j = self.spec.to_cell(x_m, y_m)
         i, j = int(i), int(j)
         if self.spec.inside(i, j) and self.labels[i, j] >= 0:
@@ -85,18 +97,29 @@ class RoomSegmentation:
         return int(ids[np.argmax(counts)])
 
 
+def room_barrier(barrier: np.ndarray, orient: np.ndarray, spec: GridSpec, door_max_m: float) -> np.ndarray:
+    """What bounds rooms in a window (uint8 0/1): the barrier with its doorways closed, grown by a cell.
+
+    It depends on the wall layer only, and lies inside the walls' bounding box grown by a cell (a line
+    closing fills only between wall cells), so it can be kept while the walls do not change.
+    """
+    closed = close_doorways(barrier, orient, cells_of(spec, door_max_m))
+    # One cell of dilation seals diagonal pin-holes between sparse wall samples (free space is 4-connected).
+    return cv2.dilate(closed, np.ones((3, 3), np.uint8))
+
+
 def segment_rooms(explored: np.ndarray, barrier: np.ndarray, orient: np.ndarray, spec: GridSpec,
                   door_max_m: float, room_min_m2: float, previous: np.ndarray | None = None,
-                  next_id: int = 0) -> tuple[RoomSegmentation, int]:
+                  next_id: int = 0, closed: np.ndarray | None = None) -> tuple[RoomSegmentation, int]:
     """Label rooms in a window.
 
     ``explored``/``barrier`` uint8 masks and ``orient`` wall-direction bins of the window; ``previous``
     the labels the same window had last time (-1 none), used to keep ids stable; ``next_id`` the first
-    unused id. Returns the segmentation and the next unused id.
+    unused id; ``closed`` the window's :func:`room_barrier` when the caller kept it (computed here
+    otherwise). Returns the segmentation and the next unused id.
     """
-    closed = close_doorways(barrier, orient, cells_of(spec, door_max_m))
-    # One cell of dilation seals diagonal pin-holes between sparse wall samples (free space is 4-connected).
-    closed = cv2.dilate(closed, np.ones((3, 3), np.uint8))
+    if closed is None:
+        closed = room_barrier(barrier, orient, spec, door_max_m)
     free = ((explored > 0) & (closed == 0)).astype(np.uint8)
     n, comp, stats, cents = cv2.connectedComponentsWithStats(free, connectivity=4)
     min_cells = room_min_m2 / (spec.cell_m * spec.cell_m)

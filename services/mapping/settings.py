@@ -64,6 +64,12 @@ class MapParams(BaseSettings):
     lintel_min_z_m: float = Field(default=1.9, description="Wall cells seen only above this height are door "
                                                            "tops: they bound rooms but not line of sight, m")
 
+    # ---- derived layers -------------------------------------------------------------------------
+    reuse_derived: bool = Field(default=True, description="Keep navigable space, rooms, the closed-doorway "
+                                "barrier and the frontier groups while the layers they come from (explored, "
+                                "obstacles, walls, the agent's cell) did not change; the same results either "
+                                "way, False recomputes them every step (for comparison)")
+
     # ---- rooms ----------------------------------------------------------------------------------
     door_max_m: float = Field(default=1.3, ge=0, description="Collinear wall gaps up to this width are doors, m")
     room_min_m2: float = Field(default=1.5, ge=0, description="Smaller free components are not rooms, m^2")

@@ -138,6 +138,7 @@ class WallMap:
         self.min_z_m = np.full(shape, np.inf, np.float32)
         self.orient = np.full(shape, NO_ORIENT, np.uint8)
         self.examined = np.zeros(shape, bool)    # cells whose points some RANSAC run has looked at
+        self.version = 0                         # bumped when barrier(), walls() or orientation() change
 
     def _flat(self, points_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         spec = self.grid.spec
@@ -163,6 +164,7 @@ class WallMap:
         """Rasterise a frame's planes; returns the number of cells touched."""
         spec = self.grid.spec
         all_cells: list[np.ndarray] = []
+        changed = False
         for pl in planes:
             i, j = spec.to_cell(pl.inliers[:, 0], pl.inliers[:, 1])
             ok = spec.inside(i, j)
@@ -174,17 +176,27 @@ class WallMap:
             zmin = np.full(len(cells), np.inf, np.float32)
             np.minimum.at(zmin, inv, z)
             mz = self.min_z_m.reshape(-1)
-            mz[cells] = np.minimum(mz[cells], zmin)
+            old_z = mz[cells]
+            new_z = np.minimum(old_z, zmin)
+            mz[cells] = new_z
             # Bins centred on multiples of 15 degrees, so axis-aligned walls get exact 0/90 degree bins.
             b = int(round(pl.direction_rad / math.pi * N_ORIENT_BINS)) % N_ORIENT_BINS
-            self.orient.reshape(-1)[cells] = b
+            orient = self.orient.reshape(-1)
+            # What barrier(), walls() and orientation() show changes only with a new direction or a door
+            # top seen lower down as wall; the version says so (a wall seen again changes nothing).
+            changed |= bool(np.any(orient[cells] != b)) or bool(
+                np.any((old_z > self.lintel_min_z_m) & (new_z <= self.lintel_min_z_m)))
+            orient[cells] = b
             all_cells.append(cells)
         if not all_cells:
             return 0
         # Hits count frames, not planes: a cell two planes of one frame share counts once.
         cells = np.unique(np.concatenate(all_cells))
         h = self.hits.reshape(-1)
-        h[cells] = np.minimum(h[cells].astype(np.int16) + 1, 255).astype(np.uint8)
+        before = h[cells]
+        if changed or np.any(before == self.min_hits - 1):
+            self.version += 1
+        h[cells] = np.minimum(before.astype(np.int16) + 1, 255).astype(np.uint8)
         ci, cj = np.divmod(cells, spec.cols)
         self.grid.grow_box(int(ci.min()), int(ci.max()), int(cj.min()), int(cj.max()))
         return len(cells)
