@@ -132,17 +132,26 @@ def observe(mask: np.ndarray, depth_m: np.ndarray, intr: Intrinsics, T_world_cam
     The mask is eroded by ``erode_px`` (depth at object edges often belongs to the background), and
     points far behind or in front of the bulk of the mask (a robust depth band) are dropped.
     """
-    m = mask.astype(np.uint8)
-    area = int(np.count_nonzero(m))
-    if area == 0:
+    m = mask if mask.dtype == np.uint8 else mask.astype(np.uint8)
+    # Every pass below works on the mask's own box (an object is a small part of the frame), grown by
+    # the erosion's reach so that erosion sees the same background around the mask as in the full
+    # frame, and started on the stride lattice so that the same pixels are sampled.
+    x, y, w, h = cv2.boundingRect(m)
+    if w == 0 or h == 0:
         return None
-    sim_score = float(np.mean(similarity[m > 0], dtype=np.float64)) if similarity is not None else 0.0
+    g = max(0, erode_px)
+    ylo, xlo = max(0, y - g), max(0, x - g)
+    y0, x0 = ylo - ylo % stride_px, xlo - xlo % stride_px
+    box = (slice(y0, min(m.shape[0], y + h + g)), slice(x0, min(m.shape[1], x + w + g)))
+    m = m[box]
+    area = int(np.count_nonzero(m))
+    sim_score = float(np.mean(similarity[box][m > 0], dtype=np.float64)) if similarity is not None else 0.0
     if erode_px > 0:
         er = cv2.erode(m, np.ones((3, 3), np.uint8), iterations=erode_px)
         if np.count_nonzero(er) >= min_points:
             m = er
     rows, cols = np.nonzero(m[::stride_px, ::stride_px])
-    rows, cols = rows * stride_px, cols * stride_px
+    rows, cols = rows * stride_px + y0, cols * stride_px + x0
     d = depth_m[rows, cols].astype(np.float64)
     ok = np.isfinite(d) & (d > 0) & (d <= max_range_m)
     rows, cols, d = rows[ok], cols[ok], d[ok]

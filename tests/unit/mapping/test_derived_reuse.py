@@ -156,3 +156,4 @@ def test_room_lookups_are_remembered_within_bounds():
     for x, y in rng.uniform(0.0, 2.0, (5000, 2)):
         seg.room_at(float(x), float(y))
     assert len(seg._memo) <= 4097
+
