@@ -501,6 +501,50 @@ def _stat(v: list[float]) -> dict[str, float]:
             "p95": round(float(np.percentile(v, 95)), 3)}
 
 
+def run_parallel(wire: Wire, robots: int, threads: int) -> dict[str, float]:
+    """``robots`` sessions fed the same frames step by step (each its own robot), served by ``threads``
+    threads (1 = one after another, as the service's single worker does). Returns the wall ms per step
+    of all robots together (median, p95) and the process CPU ms per robot-step: whether the heavy parts
+    release the GIL enough for threads to use a second core."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from services.common.codec import decode
+    from services.common.messages import Detections, Frame
+    from services.mapping.mapper import MAP_STATE_ENCODINGS
+    from services.mapping.session import RobotSession
+    from services.mapping.settings import MapParams
+
+    import open3d  # noqa: F401  (imported by the first wall fit otherwise)
+    from services.common.codec import encode
+
+    sessions = [RobotSession(f"r{k}", MapParams()) for k in range(robots)]
+
+    def one(k: int, fb: bytes, db: bytes) -> None:
+        s = sessions[k]
+        fr, arrs = decode(fb, Frame)
+        fr = fr.model_copy(update={"robot": s.robot})
+        s.on_frame(fr, arrs)
+        dets, darrs = decode(db, Detections)
+        for msg, arrays in s.on_detections(dets.model_copy(update={"robot": s.robot}), darrs):
+            encode(msg, arrays, MAP_STATE_ENCODINGS)
+        s.settle()
+
+    walls: list[float] = []
+    p0 = time.process_time()
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for fb, db in wire:
+            t0 = time.perf_counter()
+            if threads == 1:
+                for k in range(robots):
+                    one(k, fb, db)
+            else:
+                list(pool.map(lambda k: one(k, fb, db), range(robots)))
+            walls.append((time.perf_counter() - t0) * 1000.0)
+    cpu = (time.process_time() - p0) * 1000.0 / (len(wire) * robots)
+    return {"robots": robots, "threads": threads, "wall_ms_median": round(statistics.median(walls), 3),
+            "wall_ms_p95": round(float(np.percentile(walls, 95)), 3), "process_cpu_ms_per_robot_step": round(cpu, 3)}
+
+
 EPISODE_STAGES: tuple[str, ...] = ("obstacle_ms", "walls_ms", "association_ms", "value_map_ms", "navigable_ms",
                                    "rooms_ms", "frontiers_ms", "total_ms", "settle_and_layers_ms")
 
