@@ -23,6 +23,22 @@ def disk(radius_cells: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
 
+def farthest_per_column(columns: np.ndarray, dist_m: np.ndarray) -> np.ndarray:
+    """Index of the farthest point (largest ``dist_m``; the last one of equals) of each image column,
+    in increasing column order: what sorting by (column, distance) and taking each column's last gives,
+    with one pass per array instead of a sort of every point."""
+    if len(columns) == 0:
+        return np.zeros(0, np.int64)
+    cols = np.asarray(columns, np.int64)
+    best = np.full(int(cols.max()) + 1, -np.inf)
+    np.maximum.at(best, cols, dist_m)
+    at_max = np.flatnonzero(dist_m == best[cols])
+    # The last point at a column's maximum: the first one met walking backwards.
+    rev = at_max[::-1]
+    _, first = np.unique(cols[rev], return_index=True)
+    return rev[first]
+
+
 class ObstacleMap:
     """Per-cell obstacle hit counts and the explored mask of one episode's grid."""
 
@@ -69,10 +85,7 @@ class ObstacleMap:
                 self.obstacle_version += 1  # some cell reaches the obstacle count with this frame
             h[flat] = np.minimum(before.astype(np.int32) + 1, 65535).astype(np.uint16)
         # ---- explored fan: farthest point per image column, capped at the range
-        order = np.lexsort((dist, columns))
-        cols_sorted = columns[order]
-        last = np.r_[cols_sorted[1:] != cols_sorted[:-1], True]
-        far = order[last]  # one point per column, in increasing column order (left to right)
+        far = farthest_per_column(columns, dist)  # one point per column, left to right
         if len(far) < 2:
             return
         d = dist[far]

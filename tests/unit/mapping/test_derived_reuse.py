@@ -157,3 +157,16 @@ def test_room_lookups_are_remembered_within_bounds():
         seg.room_at(float(x), float(y))
     assert len(seg._memo) <= 4097
 
+
+
+def test_farthest_point_per_column_is_what_sorting_gives():
+    from services.mapping.obstacles import farthest_per_column
+
+    rng = np.random.default_rng(1)
+    for n, ncols in ((1, 1), (7, 3), (500, 40), (4800, 80)):
+        cols = rng.integers(0, ncols, n) * 4
+        dist = np.round(rng.uniform(0, 5, n), 1)  # rounded: many ties
+        order = np.lexsort((dist, cols))
+        want = order[np.r_[cols[order][1:] != cols[order][:-1], True]]
+        assert np.array_equal(farthest_per_column(cols, dist), want), n
+    assert len(farthest_per_column(np.zeros(0, np.int64), np.zeros(0))) == 0
