@@ -508,14 +508,13 @@ def run_parallel(wire: Wire, robots: int, threads: int) -> dict[str, float]:
     release the GIL enough for threads to use a second core."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from services.common.codec import decode
+    import open3d  # noqa: F401  (the first wall fit imports it otherwise: a second, not a step's cost)
+
+    from services.common.codec import decode, encode
     from services.common.messages import Detections, Frame
     from services.mapping.mapper import MAP_STATE_ENCODINGS
     from services.mapping.session import RobotSession
     from services.mapping.settings import MapParams
-
-    import open3d  # noqa: F401  (imported by the first wall fit otherwise)
-    from services.common.codec import encode
 
     sessions = [RobotSession(f"r{k}", MapParams()) for k in range(robots)]
 
@@ -542,7 +541,8 @@ def run_parallel(wire: Wire, robots: int, threads: int) -> dict[str, float]:
             walls.append((time.perf_counter() - t0) * 1000.0)
     cpu = (time.process_time() - p0) * 1000.0 / (len(wire) * robots)
     return {"robots": robots, "threads": threads, "wall_ms_median": round(statistics.median(walls), 3),
-            "wall_ms_p95": round(float(np.percentile(walls, 95)), 3), "process_cpu_ms_per_robot_step": round(cpu, 3)}
+            "wall_ms_p95": round(float(np.percentile(walls, 95)), 3), "process_cpu_ms_per_robot_step": round(cpu, 3),
+            "map_states": sum(s.states for s in sessions)}
 
 
 EPISODE_STAGES: tuple[str, ...] = ("obstacle_ms", "walls_ms", "association_ms", "value_map_ms", "navigable_ms",

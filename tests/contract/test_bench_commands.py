@@ -128,3 +128,11 @@ def test_bench_liveness_cli() -> None:
     bad = subprocess.run([sys.executable, "-m", "contextnav.cli", "bench", "liveness", "--kills", "0"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60, check=False)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_bench_mapping_parallel_serves_every_robot() -> None:
+    wire = bench_mapping.box_episode(3, 7, 160, 120)
+    for threads in (1, 2):
+        res = bench_mapping.run_parallel(wire, robots=2, threads=threads)
+        assert (res["robots"], res["threads"], res["map_states"]) == (2, threads, 2 * len(wire))
+        assert 0 < res["wall_ms_median"] <= res["wall_ms_p95"] and res["process_cpu_ms_per_robot_step"] > 0
