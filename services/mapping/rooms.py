@@ -66,7 +66,7 @@ class RoomSegmentation:
     centroids_m: dict[int, tuple[float, float]] = field(default_factory=dict)
     # Answers of room_at: a segmentation kept over several steps is asked about the same landmark
     # centres every step. The labels are never written after the segmentation is made.
-    _memo: dict[tuple[float, float, float], int] = field(default_factory=dict, repr=False)
+    _memo: dict[tuple[float, float, float], int] = field(default_factory=dict, repr=False, compare=False)
 
     def room_at(self, x_m: float, y_m: float, search_m: float = 0.5) -> int:
         """Room id at a point; if the point is on a wall or unexplored, the most common room within
