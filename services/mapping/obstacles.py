@@ -23,6 +23,22 @@ def disk(radius_cells: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
 
+def farthest_per_column(columns: np.ndarray, dist_m: np.ndarray) -> np.ndarray:
+    """Index of the farthest point (largest ``dist_m``; the last one of equals) of each image column,
+    in increasing column order: what sorting by (column, distance) and taking each column's last gives,
+    with one pass per array instead of a sort of every point."""
+    if len(columns) == 0:
+        return np.zeros(0, np.int64)
+    cols = np.asarray(columns, np.int64)
+    best = np.full(int(cols.max()) + 1, -np.inf)
+    np.maximum.at(best, cols, dist_m)
+    at_max = np.flatnonzero(dist_m == best[cols])
+    # The last point at a column's maximum: the first one met walking backwards.
+    rev = at_max[::-1]
+    _, first = np.unique(cols[rev], return_index=True)
+    return rev[first]
+
+
 class ObstacleMap:
     """Per-cell obstacle hit counts and the explored mask of one episode's grid."""
 
@@ -33,6 +49,10 @@ class ObstacleMap:
         self.max_range_m = max_range_m
         self.hits = np.zeros(grid.spec.shape, np.uint16)
         self.explored = np.zeros(grid.spec.shape, np.uint8)
+        # Bumped only when a layer really changes (a cell newly explored, a cell newly an obstacle), so
+        # derived layers can be kept while a frame adds nothing new (looking at known space).
+        self.explored_version = 0
+        self.obstacle_version = 0
 
     @property
     def spec(self) -> GridSpec:
@@ -60,12 +80,12 @@ class ObstacleMap:
             ok = spec.inside(i, j)
             flat = np.unique(i[ok] * spec.cols + j[ok])
             h = self.hits.reshape(-1)
-            h[flat] = np.minimum(h[flat].astype(np.int32) + 1, 65535).astype(np.uint16)
+            before = h[flat]
+            if np.any(before == self.min_hits - 1):
+                self.obstacle_version += 1  # some cell reaches the obstacle count with this frame
+            h[flat] = np.minimum(before.astype(np.int32) + 1, 65535).astype(np.uint16)
         # ---- explored fan: farthest point per image column, capped at the range
-        order = np.lexsort((dist, columns))
-        cols_sorted = columns[order]
-        last = np.r_[cols_sorted[1:] != cols_sorted[:-1], True]
-        far = order[last]  # one point per column, in increasing column order (left to right)
+        far = farthest_per_column(columns, dist)  # one point per column, left to right
         if len(far) < 2:
             return
         d = dist[far]
@@ -87,7 +107,10 @@ class ObstacleMap:
         ii, jj = np.nonzero(local)
         if len(ii) == 0:
             return
-        self.explored[win.slices] |= local
+        region = self.explored[win.slices]
+        if np.any(local > region):
+            self.explored_version += 1
+        region |= local
         self.grid.grow_box(int(ii.min()) + win.i0, int(ii.max()) + win.i0,
                            int(jj.min()) + win.j0, int(jj.max()) + win.j0)
 

@@ -83,6 +83,27 @@ def test_bench_mapping_run() -> None:
         bench_mapping._main(argparse.Namespace(frames=0, instances=5, seed=3, json=True))
 
 
+def _mapping_args(**kw) -> argparse.Namespace:
+    base = dict(frames=30, instances=50, seed=7, json=True, width_px=160, height_px=120, episode="box", steps=6,
+                profile="clean", baseline=["reuse_derived=false"])
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_bench_mapping_episode_compares_two_settings(capsys) -> None:
+    assert bench_mapping._main(_mapping_args()) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out["settings"]) == ["before", "after"] and out["baseline"] == {"reuse_derived": "false"}
+    for row in out["settings"].values():
+        assert row["steps"] == 6 and 0 < row["process_cpu_ms"]["median"] <= row["process_cpu_ms"]["p95"]
+        assert {"total_ms", "obstacle_ms", "rooms_ms"} <= set(row["stages"])
+    assert out["load_1m"] >= 0
+    assert bench_mapping._main(_mapping_args(json=False, baseline=[])) == 0
+    assert "after median" in capsys.readouterr().out
+    for bad in (dict(steps=0), dict(baseline=["no_such_field=1"]), dict(baseline=["reuse_derived"])):
+        with pytest.raises(CliError):
+            bench_mapping._main(_mapping_args(**bad))
+
+
 def test_bench_perception_sim_backend(capsys) -> None:
     kw = {"backend": "sim", "size": "tiny", "device": "auto", "frames": 2, "warmup": 1, "width": 160, "height": 120,
           "seed": 0}
@@ -107,3 +128,11 @@ def test_bench_liveness_cli() -> None:
     bad = subprocess.run([sys.executable, "-m", "contextnav.cli", "bench", "liveness", "--kills", "0"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60, check=False)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_bench_mapping_parallel_serves_every_robot() -> None:
+    wire = bench_mapping.box_episode(3, 7, 160, 120)
+    for threads in (1, 2):
+        res = bench_mapping.run_parallel(wire, robots=2, threads=threads)
+        assert (res["robots"], res["threads"], res["map_states"]) == (2, threads, 2 * len(wire))
+        assert 0 < res["wall_ms_median"] <= res["wall_ms_p95"] and res["process_cpu_ms_per_robot_step"] > 0
