@@ -32,7 +32,7 @@ def _json(capsys: pytest.CaptureFixture, run, **kw) -> dict:
 
 def test_bench_sim(capsys) -> None:
     kw = {"frames": 4, "width": 64, "height": 48, "episodes": 1, "seed": 7, "threads": 1, "renderer": None,
-          "compare": False, "sensor_profile": None}
+          "compare": False, "camera_compare": False, "camera_effects": None, "sensor_profile": None}
     out = _json(capsys, bench_sim.run, **kw)
     assert (out["width"], out["height"], out["episodes"]) == (64, 48, 1) and out["triangles"] > 0
     assert out["sensor_profile"] == "clean"
@@ -48,7 +48,7 @@ def test_bench_sim(capsys) -> None:
 
 def test_bench_sim_profile_from_the_environment(capsys, monkeypatch) -> None:
     kw = {"frames": 2, "width": 64, "height": 48, "episodes": 1, "seed": 7, "threads": 1, "renderer": None,
-          "compare": False, "sensor_profile": None}
+          "compare": False, "camera_compare": False, "camera_effects": None, "sensor_profile": None}
     monkeypatch.delenv("CNAV_SIM_SENSOR_PROFILE", raising=False)
     monkeypatch.setenv("CNAV_PERCEPTION_SIM_PROFILE", "realistic")
     assert _json(capsys, bench_sim.run, **kw)["sensor_profile"] == "realistic"
