@@ -3,7 +3,9 @@
 ``--backend sim`` (default) runs the embedded backend on frames rendered by the embedded simulator
 (``services.sim``; synthetic frames when it is unavailable); ``--backend models --size tiny|full`` builds the
 models backend from configs with random weights (``full`` = the paper's architectures, whose compute cost
-is the real one; run it on a GPU with ``--device cuda``). Prints median and p95 per stage; ``--json`` one
+is the real one; run it on a GPU with ``--device cuda``). ``--compare-vocabulary`` runs the sim backend
+twice on the same frames, embedding descriptions on the step (before) and at load (after). Prints median
+and p95 per stage and how many text-model calls the measured frames made; ``--json`` one
 JSON object whose top-level ``detect_ms``, ``segment_ms``, ``confirm_ms``, ``similarity_ms`` and ``vqa_ms``
 are medians.
 """
@@ -30,6 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-vocabulary", action="store_true", help=(
+        "sim backend: embed each description on the first frame that needs it instead of all at load "
+        "(the earlier path)"))
+    p.add_argument("--compare-vocabulary", action="store_true", help=(
+        "sim backend: run the same frames with per-step embedding (before) and with the vocabulary embedded "
+        "at load (after), side by side; set CNAV_PERCEPTION_SIM_PROFILE=realistic for the realistic profile"))
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -96,38 +104,21 @@ def _frames(args: argparse.Namespace, n: int) -> tuple[list, str]:
         return list(_synthetic_frames(n, args.seed, args.width, args.height)), f"synthetic ({exc})"
 
 
-def run(args: argparse.Namespace) -> int:
-    from stack.errors import CliError
+def _measure(backend, frames: list, goal, warmup: int) -> tuple[dict[str, list[float]], list[int], int]:
+    """Per-stage samples (ms) of ``frames`` after ``warmup`` of them, detections per frame, and how many
+    text-model calls the measured frames made (0 once every string they need is embedded)."""
     from services.common.codec import encode
     from services.common.messages import AttributeType
     from services.perception.backends.base import FrameInput
     from services.perception.engine import to_detections
-    from services.perception.goals import GoalSpec
-    from services.perception.settings import Settings
 
-    if args.frames < 1 or args.warmup < 0:
-        raise CliError("--frames must be >= 1 and --warmup >= 0")
-    t_setup = time.perf_counter()
-    if args.backend == "sim":
-        from services.perception.backends.sim import SimBackend
-
-        backend = SimBackend(Settings(backend="sim"))
-        device = "cpu"
-    else:
-        from services.perception import random_models
-        from services.perception.backends.models import pick_device
-
-        device = pick_device(args.device)
-        backend = random_models.models_backend(args.size, device, Settings(backend="models"))
-    backend.load()
-    frames, source = _frames(args, args.frames + args.warmup)
-    setup_s = time.perf_counter() - t_setup
-    goal = GoalSpec("bench", "bench", "dresser", ("dresser", "bed", "lamp", "nightstand", "picture", "sofa", "chair"),
-                    "the white dresser with a mirror on top, next to the bed and a lamp, in a bedroom with a "
-                    "blue rug and a picture on the wall")
     samples: dict[str, list[float]] = {k: [] for k in STAGES + ("encode_ms",)}
-    n_dets = []
+    n_dets: list[int] = []
+    embedder = getattr(backend, "embedder", None)
+    calls0 = 0
     for k, (rgb, ids, objs) in enumerate(frames):
+        if k == warmup and embedder is not None:
+            calls0 = embedder.encode_calls
         f = FrameInput("bench", "bench", k, rgb, ids if backend.uses_truth else None,
                        objs if backend.uses_truth else [])
         t0 = time.perf_counter()
@@ -143,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
         msg, arrays = to_detections("bench", f, goal, res, backend.name)
         encode(msg, arrays, {"masks": "lz4", "similarity": "lz4"})
         t4 = time.perf_counter()
-        if k < args.warmup:
+        if k < warmup:
             continue
         for s in ("detect_ms", "segment_ms", "confirm_ms", "similarity_ms"):
             samples[s].append(res.timings_ms.get(s, 0.0))
@@ -151,22 +142,88 @@ def run(args: argparse.Namespace) -> int:
         samples["total_ms"].append((t1 - t0) * 1e3)
         samples["encode_ms"].append((t4 - t3) * 1e3)
         n_dets.append(len(res.candidates))
+    calls = embedder.encode_calls - calls0 if embedder is not None else 0
+    return samples, n_dets, calls
+
+
+def _summary(samples: dict[str, list[float]]) -> tuple[dict[str, float], dict[str, float]]:
     med = {k: round(float(np.median(v)), 3) for k, v in samples.items() if v}
     p95 = {k: round(float(np.percentile(v, 95)), 3) for k, v in samples.items() if v}
+    return med, p95
+
+
+def _sim_backend(vocabulary_at_start: bool, embedder=None):
+    """A loaded sim backend (profile from the environment); ``embedder`` shares its model, cold caches."""
+    from services.perception.backends.sim import SimBackend
+    from services.perception.settings import Settings
+
+    backend = SimBackend(Settings(backend="sim", sim_vocabulary_at_start=vocabulary_at_start),
+                         embedder=embedder.sharing_model() if embedder is not None else None)
+    t0 = time.perf_counter()
+    backend.load()
+    return backend, time.perf_counter() - t0
+
+
+def run(args: argparse.Namespace) -> int:
+    from stack.errors import CliError
+    from services.perception.goals import GoalSpec
+    from services.perception.settings import Settings
+
+    if args.frames < 1 or args.warmup < 0:
+        raise CliError("--frames must be >= 1 and --warmup >= 0")
+    if args.compare_vocabulary and args.backend != "sim":
+        raise CliError("--compare-vocabulary is a sim backend option")
+    t_setup = time.perf_counter()
+    runs: list[tuple[str, object, float]] = []   # (label, loaded backend, its load time in s)
+    if args.backend == "sim":
+        if args.compare_vocabulary:
+            # Before first: its cold cache must not see strings the vocabulary run embedded.
+            before, load_s = _sim_backend(False)
+            runs.append(("per-step embedding (before)", before, load_s))
+            after, load_s = _sim_backend(True, before.embedder)
+            runs.append(("vocabulary at start (after)", after, load_s))
+        else:
+            backend, load_s = _sim_backend(not args.no_vocabulary)
+            runs.append(("vocabulary at start" if not args.no_vocabulary else "per-step embedding", backend, load_s))
+        device = "cpu"
+    else:
+        from services.perception import random_models
+        from services.perception.backends.models import pick_device
+
+        device = pick_device(args.device)
+        backend = random_models.models_backend(args.size, device, Settings(backend="models"))
+        backend.load()
+        runs.append(("models", backend, 0.0))
+    frames, source = _frames(args, args.frames + args.warmup)
+    setup_s = time.perf_counter() - t_setup
+    goal = GoalSpec("bench", "bench", "dresser", ("dresser", "bed", "lamp", "nightstand", "picture", "sofa", "chair"),
+                    "the white dresser with a mirror on top, next to the bed and a lamp, in a bedroom with a "
+                    "blue rug and a picture on the wall")
+    rows = []
+    for label, backend, load_s in runs:
+        samples, n_dets, calls = _measure(backend, frames, goal, args.warmup)
+        med, p95 = _summary(samples)
+        rows.append({"run": label, "load_s": round(load_s, 2), "text_model_calls": calls, **med, "p95_ms": p95,
+                     "detections_per_frame": round(float(np.mean(n_dets)), 2) if n_dets else 0.0})
+    backend = runs[-1][1]
     out = {"backend": backend.name, "size": args.size if args.backend == "models" else None, "device": device,
-           "frames": len(n_dets), "width_px": args.width, "height_px": args.height, "frame_source": source,
-           **med, "p95_ms": p95, "detections_per_frame": round(float(np.mean(n_dets)), 2) if n_dets else 0.0,
+           "profile": backend.describe().get("profile"), "frames": args.frames, "width_px": args.width,
+           "height_px": args.height, "frame_source": source, **{k: v for k, v in rows[-1].items() if k != "run"},
            "setup_s": round(setup_s, 1),
            "note": ("sim backend: ground-truth masks from the simulator (labelled 'sim')" if args.backend == "sim"
                     else f"models backend with random weights ({args.size} architectures)")}
+    if len(rows) > 1:
+        out["runs"] = rows
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"perception bench: backend={out['backend']} size={out['size']} device={device} frames={out['frames']} "
-          f"{args.width}x{args.height} ({source})")
-    print(f"{'stage':<16}{'median ms':>12}{'p95 ms':>12}")
-    for k in STAGES + ("encode_ms",):
-        if k in med:
-            print(f"{k:<16}{med[k]:>12.3f}{p95[k]:>12.3f}")
-    print(f"detections/frame {out['detections_per_frame']}")
+    print(f"perception bench: backend={out['backend']} profile={out['profile']} size={out['size']} device={device} "
+          f"frames={out['frames']} {args.width}x{args.height} ({source})")
+    for row in rows:
+        print(f"-- {row['run']}: load {row['load_s']:.2f} s, text-model calls in the measured frames "
+              f"{row['text_model_calls']}, detections/frame {row['detections_per_frame']}")
+        print(f"{'stage':<16}{'median ms':>12}{'p95 ms':>12}")
+        for k in STAGES + ("encode_ms",):
+            if k in row:
+                print(f"{k:<16}{row[k]:>12.3f}{row['p95_ms'][k]:>12.3f}")
     return 0

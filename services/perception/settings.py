@@ -117,6 +117,14 @@ class Settings(ServiceSettings):
     sim_erosion_px: int = Field(default=1, ge=0, le=32, description="Mask erosion radius, px")
     sim_min_area_px: int = Field(default=60, ge=1, description="Least visible mask area to report, px")
     sim_seed: int = Field(default=0, description="Seed of misses/confusions (mixed with episode and step)")
+    sim_vocabulary_at_start: bool = Field(default=True, description=(
+        "Realistic similarity: embed every description it can build (colour x outline x kind, "
+        "backends/sim_vocabulary.py) in one batch when the backend loads, so no frame waits for the text "
+        "model; off: each description is embedded on the first frame that shows it (the earlier path, "
+        "kept for before/after benchmarks)"))
+    sim_vocabulary_kinds: str = Field(default="", description=(
+        "Comma-separated kinds whose descriptions are embedded at load; empty: the simulator's catalogue "
+        "(sim_vocabulary.SIM_KINDS), none: no kinds"))
     category_match_threshold: float = Field(
         default=0.7, ge=0, le=1, description="Least prompt-category embedding cosine for a match (sim truth, COCO)")
     embedder_path: str | None = Field(default=None,

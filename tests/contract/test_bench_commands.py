@@ -85,7 +85,7 @@ def test_bench_mapping_run() -> None:
 
 def test_bench_perception_sim_backend(capsys) -> None:
     kw = {"backend": "sim", "size": "tiny", "device": "auto", "frames": 2, "warmup": 1, "width": 160, "height": 120,
-          "seed": 0}
+          "seed": 0, "no_vocabulary": False, "compare_vocabulary": False}
     out = _json(capsys, bench_perception.run, **kw)
     assert (out["backend"], out["frames"], out["width_px"], out["height_px"]) == ("sim", 2, 160, 120)
     assert out["frame_source"] == "services.sim renders"
@@ -93,6 +93,18 @@ def test_bench_perception_sim_backend(capsys) -> None:
     assert all(0 <= out[k] <= out["p95_ms"][k] for k in out["p95_ms"])
     with pytest.raises(CliError):
         bench_perception.run(argparse.Namespace(json=True, **dict(kw, frames=0)))
+
+
+def test_bench_perception_compares_per_step_embedding_with_the_vocabulary(capsys, monkeypatch) -> None:
+    monkeypatch.setenv("CNAV_PERCEPTION_SIM_PROFILE", "realistic")
+    monkeypatch.setenv("CNAV_PERCEPTION_SIM_VOCABULARY_KINDS", "chair,bed")    # a small vocabulary: fast
+    kw = {"backend": "sim", "size": "tiny", "device": "auto", "frames": 3, "warmup": 1, "width": 160, "height": 120,
+          "seed": 0, "no_vocabulary": False, "compare_vocabulary": True}
+    out = _json(capsys, bench_perception.run, **kw)
+    before, after = out["runs"]
+    assert out["profile"] == "realistic" and "before" in before["run"] and "after" in after["run"]
+    assert {"total_ms", "similarity_ms"} <= set(before["p95_ms"]) & set(after["p95_ms"])
+    assert out["total_ms"] == after["total_ms"]
 
 
 def test_bench_liveness_cli() -> None:

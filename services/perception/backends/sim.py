@@ -53,6 +53,7 @@ from services.perception.backends.sim_noise import (
     view_bin,
 )
 from services.perception.backends.sim_profile import SimProfile, profile
+from services.perception.backends.sim_vocabulary import description, parse_kinds, vocabulary
 from services.perception.goals import GoalSpec
 from services.perception.masks import bbox_of_mask, box_mask, erode
 from services.perception.settings import Settings
@@ -65,7 +66,7 @@ _MAX_LUT_ID = 1 << 22  # ids above this go through np.unique instead of a dense 
 
 def describe(obj: TruthObject) -> str:
     """What an object's pixels show, in words: colour, shape, category ("white rectangular dresser")."""
-    return " ".join(w for w in (obj.color, obj.shape, obj.category) if w)
+    return description(obj.color, obj.shape or "", obj.category)
 
 
 class SimBackend(PerceptionBackend):
@@ -84,7 +85,16 @@ class SimBackend(PerceptionBackend):
     # ---- lifecycle -------------------------------------------------------------------------------
     def load(self) -> None:
         self.embedder.load()
-        self.embedder.embed([BACKGROUND_TEXT])
+        self.embedder.pin([BACKGROUND_TEXT] + self.start_vocabulary())
+
+    def start_vocabulary(self) -> list[str]:
+        """The strings :meth:`load` embeds besides the background text: under a profile with the realistic
+        similarity (and ``sim_vocabulary_at_start``) every description it can build of the configured kinds,
+        and the kinds themselves as the category matcher spells them; otherwise none."""
+        if not (self.p.on("similarity") and self.s.sim_vocabulary_at_start):
+            return []
+        kinds = parse_kinds(self.s.sim_vocabulary_kinds)
+        return vocabulary(kinds) + [normalise(k) for k in kinds]
 
     def ready(self) -> bool:
         return self.embedder.loaded
@@ -268,7 +278,7 @@ class SimBackend(PerceptionBackend):
             colour = COLOUR_NAMES[int(counts[i].argmax())] if i is not None and lit[i] * 2 >= counts[i].sum() else ""
             box = boxes.get(o.instance_id)
             shape = self._seen_shape(ids[box] == o.instance_id, limits) if box is not None else ""
-            out.append(" ".join(w for w in (colour, shape, o.category) if w))
+            out.append(description(colour, shape, o.category))
         return out
 
     @staticmethod
