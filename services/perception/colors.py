@@ -145,9 +145,12 @@ def name_pixels(pixels: np.ndarray, gain: float) -> tuple[np.ndarray, np.ndarray
     if px.shape[0] == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32)
     lab = _lab(px[:, None, :])[:, 0, :]
-    d = lab[:, None, :] - _REF_LAB[None, :, :]
-    d[..., 0] *= L_WEIGHT
-    return np.argmin(np.einsum("nkc,nkc->nk", d, d), axis=1), lab[:, 0]
+    # Channel by channel on (N, K) arrays: the same float32 sums as an (N, K, 3) difference and einsum
+    # (bit-equal distances, so the same names) at about a third of the cost.
+    dl = (lab[:, 0:1] - _REF_LAB[None, :, 0]) * np.float32(L_WEIGHT)
+    da = lab[:, 1:2] - _REF_LAB[None, :, 1]
+    db = lab[:, 2:3] - _REF_LAB[None, :, 2]
+    return np.argmin(dl * dl + da * da + db * db, axis=1), lab[:, 0]
 
 
 def _surround_l(rgb: np.ndarray, mask: np.ndarray, gain: float, pad_px: int = 12) -> float:
@@ -215,19 +218,27 @@ ROUND_WORDS = {"round", "circular", "oval", "cylindrical", "curved", "rounded"}
 BOXY_WORDS = {"square", "rectangular", "rectangle", "boxy", "cubic", "straight"}
 
 
-def score_shape(mask: np.ndarray, asked: str, limits: VisibilityLimits = VisibilityLimits(),
-                border_px: int = 2) -> tuple[int, list[str]]:
-    """Score 0..15 of "the object is ``asked``" (round or boxy words) from the mask's outline."""
-    word = (asked or "").strip().lower()
-    kind = "round" if word in ROUND_WORDS else "boxy" if word in BOXY_WORDS else None
-    if kind is None:
-        return 7, [f"shape {asked!r} cannot be judged from an outline; answering Unknown"]
+@dataclass(frozen=True)
+class OutlineJudgement:
+    """What a mask's outline says: clearly ``round`` (8+ hull corners and an ellipse's fill of its
+    rotated box), clearly ``boxy`` (6 or fewer corners, box nearly full), or, when it cannot be judged
+    (too small, cut by the border), the ``unknown`` (score, warnings) answer."""
+
+    round: bool
+    boxy: bool
+    unknown: tuple[int, list[str]] | None = None
+
+
+def judge_outline(mask: np.ndarray, limits: VisibilityLimits = VisibilityLimits(), border_px: int = 2
+                  ) -> OutlineJudgement:
+    """The outline judgement of one mask (the contour is traced once for either question)."""
     m = np.asarray(mask, dtype=np.uint8)
     area = int(m.sum())
     if area < limits.min_area_px:
-        return 6, [f"mask of {area} px is below {limits.min_area_px} px; answering Unknown"]
+        return OutlineJudgement(False, False, (6, [f"mask of {area} px is below {limits.min_area_px} px; "
+                                                   "answering Unknown"]))
     if border_fraction(m, border_px) >= limits.border_fraction:
-        return 6, ["mask is cut by the image border; answering Unknown"]
+        return OutlineJudgement(False, False, (6, ["mask is cut by the image border; answering Unknown"]))
     contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     c = max(contours, key=cv2.contourArea)
     (_, _), (rw, rh), _ = cv2.minAreaRect(c)
@@ -235,12 +246,23 @@ def score_shape(mask: np.ndarray, asked: str, limits: VisibilityLimits = Visibil
     hull = cv2.convexHull(c)
     approx = cv2.approxPolyDP(hull, 0.02 * cv2.arcLength(hull, True), True)
     corners = len(approx)
-    roundness = 1.0 if corners >= 8 and 0.70 <= rect_fill <= 0.86 else 0.0
-    boxy = 1.0 if corners <= 6 and rect_fill >= 0.88 else 0.0
+    return OutlineJudgement(corners >= 8 and 0.70 <= rect_fill <= 0.86, corners <= 6 and rect_fill >= 0.88)
+
+
+def score_shape(mask: np.ndarray, asked: str, limits: VisibilityLimits = VisibilityLimits(),
+                border_px: int = 2) -> tuple[int, list[str]]:
+    """Score 0..15 of "the object is ``asked``" (round or boxy words) from the mask's outline."""
+    word = (asked or "").strip().lower()
+    kind = "round" if word in ROUND_WORDS else "boxy" if word in BOXY_WORDS else None
+    if kind is None:
+        return 7, [f"shape {asked!r} cannot be judged from an outline; answering Unknown"]
+    j = judge_outline(mask, limits, border_px)
+    if j.unknown is not None:
+        return j.unknown
     if kind == "round":
         # A straight-sided outline is a box, or a cylinder seen from the side (a bin, a lamp base): it
         # cannot say No to "round", only fail to say Yes.
-        return (12, []) if roundness else (6, ["straight-sided outline: a box or a cylinder seen from the "
-                                               "side; answering Unknown"]) if boxy else \
+        return (12, []) if j.round else (6, ["straight-sided outline: a box or a cylinder seen from the "
+                                             "side; answering Unknown"]) if j.boxy else \
             (7, ["outline neither clearly round nor boxy"])
-    return (12, []) if boxy else (3, []) if roundness else (7, ["outline neither clearly round nor boxy"])
+    return (12, []) if j.boxy else (3, []) if j.round else (7, ["outline neither clearly round nor boxy"])

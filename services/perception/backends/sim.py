@@ -39,6 +39,7 @@ from services.perception.colors import (
     colour_stats,
     colours_in_text,
     exposure_gain,
+    judge_outline,
     name_pixels,
     score_colours,
     score_shape,
@@ -266,10 +267,18 @@ class SimBackend(PerceptionBackend):
         names, light = name_pixels(frame.rgb[::stride, ::stride][sel], exposure_gain(frame.rgb))
         obj_ids = sub_ids[sel].astype(np.int64)
         k = len(COLOUR_NAMES)
-        uniq, inv = np.unique(obj_ids, return_inverse=True)
-        counts = np.bincount(inv * k + names, minlength=uniq.size * k).reshape(uniq.size, k)
-        lit = np.bincount(inv, weights=(light >= self.s.vqa_dark_l).astype(np.float64), minlength=uniq.size)
-        row = {int(u): i for i, u in enumerate(uniq.tolist())}
+        lit_px = (light >= self.s.vqa_dark_l).astype(np.float64)
+        top = int(obj_ids.max()) if obj_ids.size else 0
+        if top < _MAX_LUT_ID // k:
+            # Ids index the rows directly (no sort): the same counts and sums as np.unique's rows below.
+            counts = np.bincount(obj_ids * k + names, minlength=(top + 1) * k).reshape(top + 1, k)
+            lit = np.bincount(obj_ids, weights=lit_px, minlength=top + 1)
+            row = {int(u): int(u) for u in np.flatnonzero(counts.any(axis=1)).tolist()}
+        else:
+            uniq, inv = np.unique(obj_ids, return_inverse=True)
+            counts = np.bincount(inv * k + names, minlength=uniq.size * k).reshape(uniq.size, k)
+            lit = np.bincount(inv, weights=lit_px, minlength=uniq.size)
+            row = {int(u): i for i, u in enumerate(uniq.tolist())}
         limits = self.limits.for_image(*frame.rgb.shape[:2])
         boxes = self._boxes(ids)
         out = []
@@ -299,10 +308,11 @@ class SimBackend(PerceptionBackend):
     def _seen_shape(crop_mask: np.ndarray, limits: VisibilityLimits) -> str:
         if int(np.count_nonzero(crop_mask)) < limits.min_area_px:
             return ""
-        crop = np.pad(crop_mask, 1)
-        if score_shape(crop, "round", limits, 0)[0] >= 11:
-            return "round"
-        return "rectangular" if score_shape(crop, "rectangular", limits, 0)[0] >= 11 else ""
+        # One outline judgement answers both questions (score_shape would trace the contour twice).
+        j = judge_outline(np.pad(crop_mask, 1), limits, 0)
+        if j.unknown is not None:
+            return ""
+        return "round" if j.round else "rectangular" if j.boxy else ""
 
     def _similarity(self, frame: FrameInput, ids: np.ndarray, objects: list[TruthObject], caption: str,
                     areas: dict[int, int] | None = None) -> np.ndarray:
