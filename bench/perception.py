@@ -5,7 +5,8 @@
 models backend from configs with random weights (``full`` = the paper's architectures, whose compute cost
 is the real one; run it on a GPU with ``--device cuda``). ``--compare-vocabulary`` runs the sim backend
 twice on the same frames, embedding descriptions on the step (before) and at load (after). Prints median
-and p95 per stage and how many text-model calls the measured frames made; ``--json`` one
+and p95 per stage (wall clock; ``total_cpu_ms`` is the perceive call's CPU time, which a shared machine
+inflates less) and how many text-model calls the measured frames made; ``--json`` one
 JSON object whose top-level ``detect_ms``, ``segment_ms``, ``confirm_ms``, ``similarity_ms`` and ``vqa_ms``
 are medians.
 """
@@ -20,6 +21,9 @@ from collections.abc import Iterator
 import numpy as np
 
 STAGES = ("detect_ms", "segment_ms", "confirm_ms", "similarity_ms", "vqa_ms", "total_ms")
+# CPU time of the perceive call (all of the process's threads): on a machine shared with other work the
+# wall-clock stages include time spent waiting for a core, this does not.
+CPU_STAGE = "total_cpu_ms"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -112,7 +116,7 @@ def _measure(backend, frames: list, goal, warmup: int) -> tuple[dict[str, list[f
     from services.perception.backends.base import FrameInput
     from services.perception.engine import to_detections
 
-    samples: dict[str, list[float]] = {k: [] for k in STAGES + ("encode_ms",)}
+    samples: dict[str, list[float]] = {k: [] for k in STAGES + (CPU_STAGE, "encode_ms")}
     n_dets: list[int] = []
     embedder = getattr(backend, "embedder", None)
     calls0 = 0
@@ -121,9 +125,9 @@ def _measure(backend, frames: list, goal, warmup: int) -> tuple[dict[str, list[f
             calls0 = embedder.encode_calls
         f = FrameInput("bench", "bench", k, rgb, ids if backend.uses_truth else None,
                        objs if backend.uses_truth else [])
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         res = backend.perceive([(f, goal)])[0]
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         mask = max((c.mask for c in res.candidates), key=lambda m: int(m.sum()), default=None)
         if mask is None:
             mask = np.zeros(rgb.shape[:2], bool)
@@ -140,6 +144,7 @@ def _measure(backend, frames: list, goal, warmup: int) -> tuple[dict[str, list[f
             samples[s].append(res.timings_ms.get(s, 0.0))
         samples["vqa_ms"].append((t3 - t2) * 1e3)
         samples["total_ms"].append((t1 - t0) * 1e3)
+        samples[CPU_STAGE].append((c1 - c0) * 1e3)
         samples["encode_ms"].append((t4 - t3) * 1e3)
         n_dets.append(len(res.candidates))
     calls = embedder.encode_calls - calls0 if embedder is not None else 0
@@ -223,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"-- {row['run']}: load {row['load_s']:.2f} s, text-model calls in the measured frames "
               f"{row['text_model_calls']}, detections/frame {row['detections_per_frame']}")
         print(f"{'stage':<16}{'median ms':>12}{'p95 ms':>12}")
-        for k in STAGES + ("encode_ms",):
+        for k in STAGES + (CPU_STAGE, "encode_ms"):
             if k in row:
                 print(f"{k:<16}{row[k]:>12.3f}{row['p95_ms'][k]:>12.3f}")
     return 0
