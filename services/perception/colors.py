@@ -100,8 +100,11 @@ def score_colours(stats: ColourStats, asked: list[str], limits: VisibilityLimits
 
 def exposure_gain(rgb: np.ndarray, percentile: float = 99.0, max_gain: float = 1.6) -> float:
     """White-patch gain that brings the frame's bright end to white, bounded to [1, max_gain]."""
-    sub = np.asarray(rgb)[::4, ::4].reshape(-1, 3)
-    hi = float(np.percentile(sub.max(axis=1), percentile)) if sub.size else 255.0
+    sub = np.asarray(rgb)[::4, ::4]
+    # Channel maxima by two elementwise maxima: the same values as max(axis=1), which reduces each
+    # 3-element row on its own and costs about ten times as much.
+    peak = np.maximum(np.maximum(sub[..., 0], sub[..., 1]), sub[..., 2]).ravel()
+    hi = float(np.percentile(peak, percentile)) if peak.size else 255.0
     return float(np.clip(250.0 / max(hi, 1.0), 1.0, max_gain))
 
 

@@ -70,3 +70,17 @@ def test_one_outline_judgement_answers_as_two_shape_scores_did(mask: np.ndarray)
     j = judge_outline(mask, limits, 0)
     assert (j.unknown is None and j.round) == (score_shape(mask, "round", limits, 0)[0] >= 11)
     assert (j.unknown is None and j.boxy) == (score_shape(mask, "rectangular", limits, 0)[0] >= 11)
+
+
+def test_exposure_gain_is_the_row_max_versions() -> None:
+    from services.perception.colors import exposure_gain
+
+    rng = np.random.default_rng(3)
+    for h, w in [(240, 320), (480, 640), (7, 5), (0, 0)]:
+        rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        sub = rgb[::4, ::4].reshape(-1, 3)
+        hi = float(np.percentile(sub.max(axis=1), 99.0)) if sub.size else 255.0
+        assert exposure_gain(rgb) == float(np.clip(250.0 / max(hi, 1.0), 1.0, 1.6))
+    dim = (rng.random((240, 320, 3)) * 120).astype(np.uint8)      # a dark frame: the gain is above 1
+    sub = dim[::4, ::4].reshape(-1, 3)
+    assert exposure_gain(dim) == float(np.clip(250.0 / float(np.percentile(sub.max(axis=1), 99.0)), 1.0, 1.6)) > 1.0
