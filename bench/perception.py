@@ -17,8 +17,15 @@ import argparse
 import json
 import time
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from services.perception.backends.base import PerceptionBackend
+    from services.perception.backends.sim import SimBackend
+    from services.perception.goals import GoalSpec
+    from services.perception.text_embedding import TextEmbedder
 
 STAGES = ("detect_ms", "segment_ms", "confirm_ms", "similarity_ms", "vqa_ms", "total_ms")
 # CPU time of the perceive call (all of the process's threads): on a machine shared with other work the
@@ -108,7 +115,8 @@ def _frames(args: argparse.Namespace, n: int) -> tuple[list, str]:
         return list(_synthetic_frames(n, args.seed, args.width, args.height)), f"synthetic ({exc})"
 
 
-def _measure(backend, frames: list, goal, warmup: int) -> tuple[dict[str, list[float]], list[int], int]:
+def _measure(backend: PerceptionBackend, frames: list[tuple], goal: GoalSpec, warmup: int
+             ) -> tuple[dict[str, list[float]], list[int], int]:
     """Per-stage samples (ms) of ``frames`` after ``warmup`` of them, detections per frame, and how many
     text-model calls the measured frames made (0 once every string they need is embedded)."""
     from services.common.codec import encode
@@ -157,8 +165,9 @@ def _summary(samples: dict[str, list[float]]) -> tuple[dict[str, float], dict[st
     return med, p95
 
 
-def _sim_backend(vocabulary_at_start: bool, embedder=None):
-    """A loaded sim backend (profile from the environment); ``embedder`` shares its model, cold caches."""
+def _sim_backend(vocabulary_at_start: bool, embedder: TextEmbedder | None = None) -> tuple[SimBackend, float]:
+    """A loaded sim backend (profile from the environment) and its load time in s; with ``embedder`` it
+    shares that embedder's model with cold caches."""
     from services.perception.backends.sim import SimBackend
     from services.perception.settings import Settings
 
@@ -179,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
     if args.compare_vocabulary and args.backend != "sim":
         raise CliError("--compare-vocabulary is a sim backend option")
     t_setup = time.perf_counter()
-    runs: list[tuple[str, object, float]] = []   # (label, loaded backend, its load time in s)
+    runs: list[tuple[str, PerceptionBackend, float]] = []   # (label, loaded backend, its load time in s)
     if args.backend == "sim":
         if args.compare_vocabulary:
             # Before first: its cold cache must not see strings the vocabulary run embedded.

@@ -238,8 +238,8 @@ def judge_outline(mask: np.ndarray, limits: VisibilityLimits = VisibilityLimits(
     m = np.asarray(mask, dtype=np.uint8)
     area = int(m.sum())
     if area < limits.min_area_px:
-        return OutlineJudgement(False, False, (6, [f"mask of {area} px is below {limits.min_area_px} px; "
-                                                   "answering Unknown"]))
+        warning = f"mask of {area} px is below {limits.min_area_px} px; answering Unknown"
+        return OutlineJudgement(False, False, (6, [warning]))
     if border_fraction(m, border_px) >= limits.border_fraction:
         return OutlineJudgement(False, False, (6, ["mask is cut by the image border; answering Unknown"]))
     contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)

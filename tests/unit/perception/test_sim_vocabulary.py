@@ -7,7 +7,6 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import pytest
 
 from services.perception.backends.base import FrameInput
 from services.perception.backends.sim_vocabulary import (
