@@ -39,6 +39,7 @@ from services.perception.colors import (
     colour_stats,
     colours_in_text,
     exposure_gain,
+    judge_outline,
     name_pixels,
     score_colours,
     score_shape,
@@ -53,6 +54,7 @@ from services.perception.backends.sim_noise import (
     view_bin,
 )
 from services.perception.backends.sim_profile import SimProfile, profile
+from services.perception.backends.sim_vocabulary import description, parse_kinds, vocabulary
 from services.perception.goals import GoalSpec
 from services.perception.masks import bbox_of_mask, box_mask, erode
 from services.perception.settings import Settings
@@ -65,7 +67,7 @@ _MAX_LUT_ID = 1 << 22  # ids above this go through np.unique instead of a dense 
 
 def describe(obj: TruthObject) -> str:
     """What an object's pixels show, in words: colour, shape, category ("white rectangular dresser")."""
-    return " ".join(w for w in (obj.color, obj.shape, obj.category) if w)
+    return description(obj.color, obj.shape or "", obj.category)
 
 
 class SimBackend(PerceptionBackend):
@@ -84,7 +86,16 @@ class SimBackend(PerceptionBackend):
     # ---- lifecycle -------------------------------------------------------------------------------
     def load(self) -> None:
         self.embedder.load()
-        self.embedder.embed([BACKGROUND_TEXT])
+        self.embedder.pin([BACKGROUND_TEXT] + self.start_vocabulary())
+
+    def start_vocabulary(self) -> list[str]:
+        """The strings :meth:`load` embeds besides the background text: under a profile with the realistic
+        similarity (and ``sim_vocabulary_at_start``) every description it can build of the configured kinds,
+        and the kinds themselves as the category matcher spells them; otherwise none."""
+        if not (self.p.on("similarity") and self.s.sim_vocabulary_at_start):
+            return []
+        kinds = parse_kinds(self.s.sim_vocabulary_kinds)
+        return vocabulary(kinds) + [normalise(k) for k in kinds]
 
     def ready(self) -> bool:
         return self.embedder.loaded
@@ -256,10 +267,18 @@ class SimBackend(PerceptionBackend):
         names, light = name_pixels(frame.rgb[::stride, ::stride][sel], exposure_gain(frame.rgb))
         obj_ids = sub_ids[sel].astype(np.int64)
         k = len(COLOUR_NAMES)
-        uniq, inv = np.unique(obj_ids, return_inverse=True)
-        counts = np.bincount(inv * k + names, minlength=uniq.size * k).reshape(uniq.size, k)
-        lit = np.bincount(inv, weights=(light >= self.s.vqa_dark_l).astype(np.float64), minlength=uniq.size)
-        row = {int(u): i for i, u in enumerate(uniq.tolist())}
+        lit_px = (light >= self.s.vqa_dark_l).astype(np.float64)
+        top = int(obj_ids.max()) if obj_ids.size else 0
+        if top < _MAX_LUT_ID // k:
+            # Ids index the rows directly (no sort): the same counts and sums as np.unique's rows below.
+            counts = np.bincount(obj_ids * k + names, minlength=(top + 1) * k).reshape(top + 1, k)
+            lit = np.bincount(obj_ids, weights=lit_px, minlength=top + 1)
+            row = {int(u): int(u) for u in np.flatnonzero(counts.any(axis=1)).tolist()}
+        else:
+            uniq, inv = np.unique(obj_ids, return_inverse=True)
+            counts = np.bincount(inv * k + names, minlength=uniq.size * k).reshape(uniq.size, k)
+            lit = np.bincount(inv, weights=lit_px, minlength=uniq.size)
+            row = {int(u): i for i, u in enumerate(uniq.tolist())}
         limits = self.limits.for_image(*frame.rgb.shape[:2])
         boxes = self._boxes(ids)
         out = []
@@ -268,7 +287,7 @@ class SimBackend(PerceptionBackend):
             colour = COLOUR_NAMES[int(counts[i].argmax())] if i is not None and lit[i] * 2 >= counts[i].sum() else ""
             box = boxes.get(o.instance_id)
             shape = self._seen_shape(ids[box] == o.instance_id, limits) if box is not None else ""
-            out.append(" ".join(w for w in (colour, shape, o.category) if w))
+            out.append(description(colour, shape, o.category))
         return out
 
     @staticmethod
@@ -289,10 +308,11 @@ class SimBackend(PerceptionBackend):
     def _seen_shape(crop_mask: np.ndarray, limits: VisibilityLimits) -> str:
         if int(np.count_nonzero(crop_mask)) < limits.min_area_px:
             return ""
-        crop = np.pad(crop_mask, 1)
-        if score_shape(crop, "round", limits, 0)[0] >= 11:
-            return "round"
-        return "rectangular" if score_shape(crop, "rectangular", limits, 0)[0] >= 11 else ""
+        # One outline judgement answers both questions (score_shape would trace the contour twice).
+        j = judge_outline(np.pad(crop_mask, 1), limits, 0)
+        if j.unknown is not None:
+            return ""
+        return "round" if j.round else "rectangular" if j.boxy else ""
 
     def _similarity(self, frame: FrameInput, ids: np.ndarray, objects: list[TruthObject], caption: str,
                     areas: dict[int, int] | None = None) -> np.ndarray:
