@@ -46,5 +46,7 @@ def test_parse_errors_are_one_line(monkeypatch: pytest.MonkeyPatch, capsys: pyte
 def test_bench_parser_json(capsys: pytest.CaptureFixture) -> None:
     assert main(["bench", "parser", "--repeat", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["backend"] == "rules" and out["captions_per_s"] > 0 and out["captions"] >= 80
+    assert out["backend"] == "rules" and out["captions"] >= 80 and out["parses"] == out["captions"]   # one pass
+    # The rate counts the whole run (scoring included), so it cannot beat one parse per mean latency.
+    assert 0 < out["captions_per_s"] <= 1000.0 / out["latency_ms"]["mean"] * 1.01, out
     assert out["scores"]["captions.jsonl"]["relation_f1"] >= 0.9
