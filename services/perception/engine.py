@@ -167,10 +167,14 @@ class PerceptionEngine:
                 st.truths.popitem(last=False)
 
     def drop_pending(self, robot: str) -> bool:
-        """Forget a robot's unprocessed frame (another replica serves it now); True if there was one."""
+        """Forget a robot's unprocessed frame (another replica serves it now); True if there was one. Its
+        newest answered frame is no longer this replica's to answer again for a new goal either."""
         with self._lock:
             st = self._robots.get(robot)
-            if st is None or st.pending is None:
+            if st is None:
+                return False
+            st.served_for = None
+            if st.pending is None:
                 return False
             st.pending = None
             return True

@@ -134,3 +134,7 @@ def test_a_new_goal_gets_the_newest_frame_answered_again(sim_backend) -> None:
     assert (again.msg.goal_id, again.msg.step) == ("g1", 3) and again.msg.detections
     assert again.msg.detections == first.msg.detections       # the frame's truth came along
     assert eng.state("r0").counts["served_again"] == 1
+    # A replica that has handed the robot over answers nothing again for it, whatever its ring holds.
+    eng.drop_pending("r0")
+    eng.on_goal("r0", active(DRESSER).model_copy(update={"goal_id": "g2"}))
+    assert eng.step() == [] and eng.state("r0").counts["served_again"] == 1
