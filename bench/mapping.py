@@ -15,6 +15,7 @@ import math
 import statistics
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -400,7 +401,7 @@ def sim_episode(steps: int, seed: int, width: int, height: int, profile: str = "
     """Frames of a walk through the simulator's scene ``seed`` (its renderer and sensor ``profile``),
     with the scene's instance masks as detections (every visible object of >= 30 px at 320x240)."""
     from services.common.codec import depth_to_wire, encode
-    from services.common.messages import CameraInfo, Detection, Detections, Frame, Pose2D
+    from services.common.messages import CameraInfo, Frame, Pose2D
     from services.sim import scene as sim_scene
     from services.sim.render import CameraSpec, Renderer
     from services.sim.sensor_config import SensorConfig
@@ -421,26 +422,37 @@ def sim_episode(steps: int, seed: int, width: int, height: int, profile: str = "
         f = rend.render(x, y, yaw, frame_key=f"bench/{k}")
         fr = Frame(episode_id="e", step=k, robot="r0", camera=ci, pose=Pose2D(x_m=x, y_m=y, yaw_rad=yaw),
                    T_world_cam=f.T_world_cam.tolist(), camera_height_m=cam.height_m)
-        sim = np.full(f.instance_ids.shape, 0.2, np.float32)
-        dets, masks = [], []
-        for iid in np.unique(f.instance_ids).tolist():
-            if iid == 0 or iid not in by_id:
-                continue
-            m = f.instance_ids == iid
-            if by_id[iid].category == cat:
-                sim[m] = 0.9
-            if m.sum() < min_px:
-                continue
-            rr, cc = np.nonzero(m)
-            dets.append(Detection(label=by_id[iid].category, score=0.9, mask_index=len(masks), confirmed=True,
-                                  bbox_xyxy_px=[float(cc.min()), float(rr.min()), float(cc.max()), float(rr.max())]))
-            masks.append(m.astype(np.uint8))
-        arr = np.stack(masks) if masks else np.zeros((0, height, width), np.uint8)
-        dmsg = Detections(episode_id="e", step=k, robot="r0", backend="sim", caption=f"the {cat}", detections=dets)
+        dmsg, darr = truth_detections(by_id, f.instance_ids, k, cat, min_px)
         wire.append((encode(fr, {"rgb": f.rgb, "depth": depth_to_wire(f.depth_m)}, {"rgb": "raw", "depth": "lz4"}),
-                     encode(dmsg, {"masks": arr, "similarity": sim.astype(np.float16)},
-                            {"masks": "lz4", "similarity": "lz4"})))
+                     encode(dmsg, darr, {"masks": "lz4", "similarity": "lz4"})))
     return wire
+
+
+def truth_detections(by_id: dict, ids: np.ndarray, step: int, caption_cat: str,
+                     min_px: int) -> tuple[Any, dict[str, np.ndarray]]:
+    """A perfect detector's ``Detections`` from the simulator's instance ids (H, W): every object of at
+    least ``min_px`` pixels, confirmed; similarity 0.9 on objects of ``caption_cat``, 0.2 elsewhere
+    (episode "e", robot "r0")."""
+    from services.common.messages import Detection, Detections
+
+    sim = np.full(ids.shape, 0.2, np.float32)
+    dets, masks = [], []
+    for iid in np.unique(ids).tolist():
+        if iid == 0 or iid not in by_id:
+            continue
+        m = ids == iid
+        if by_id[iid].category == caption_cat:
+            sim[m] = 0.9
+        if m.sum() < min_px:
+            continue
+        rr, cc = np.nonzero(m)
+        dets.append(Detection(label=by_id[iid].category, score=0.9, mask_index=len(masks), confirmed=True,
+                              bbox_xyxy_px=[float(cc.min()), float(rr.min()), float(cc.max()), float(rr.max())]))
+        masks.append(m.astype(np.uint8))
+    arr = np.stack(masks) if masks else np.zeros((0, *ids.shape), np.uint8)
+    msg = Detections(episode_id="e", step=step, robot="r0", backend="sim", caption=f"the {caption_cat}",
+                     detections=dets)
+    return msg, {"masks": arr, "similarity": sim.astype(np.float16)}
 
 
 def run_episode(params_by_name: dict[str, object], wire: Wire, layer_every: int = 8) -> dict[str, dict]:
@@ -450,13 +462,13 @@ def run_episode(params_by_name: dict[str, object], wire: Wire, layer_every: int 
     full layers encoded (the 2 Hz layer stream at ~16 steps/s). Each entry of ``params_by_name`` runs
     the same frames, interleaved step by step so that load changes hit every setting alike. Returns per
     setting the per-step CPU ms (thread and process: mean, median, p95) and per-stage wall ms."""
+    import open3d  # noqa: F401  (the wall fit imports it on first use: a second, not a step's cost)
+
     from services.common.codec import decode, encode
     from services.common.messages import Detections, Frame, MapLayer, MapLayerName
     from services.mapping.grid import grid_info
     from services.mapping.mapper import LAYERS, MAP_STATE_ENCODINGS
     from services.mapping.session import RobotSession
-
-    import open3d  # noqa: F401  (the wall fit imports it on first use: a second, not a step's cost)
 
     sessions = {name: RobotSession("r0", p) for name, p in params_by_name.items()}  # type: ignore[arg-type]
     cpu: dict[str, list[float]] = {name: [] for name in sessions}

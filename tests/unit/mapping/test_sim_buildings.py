@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from bench.mapping import truth_detections
 from services.common.codec import depth_to_wire
-from services.common.messages import CameraInfo, Detection, Detections, Frame, Pose2D
+from services.common.messages import CameraInfo, Frame, Pose2D
 from services.mapping.mapper import Mapper, prepare_frame
 from services.mapping.settings import MapParams
 from services.sim import scene as sim_scene
@@ -59,28 +60,6 @@ def _spots(sc, spacing_m: float = 3.5) -> list[tuple[float, float]]:
     return [s for s in out if s is not None]
 
 
-def _detections(sc, ids: np.ndarray, step: int, caption_cat: str) -> tuple[Detections, dict]:
-    by_id = sc.by_id
-    sim = np.full(ids.shape, 0.2, np.float32)
-    dets, masks = [], []
-    for iid in np.unique(ids).tolist():
-        if iid == 0 or iid not in by_id:
-            continue
-        m = ids == iid
-        if by_id[iid].category == caption_cat:
-            sim[m] = 0.9
-        if m.sum() < MIN_PX:
-            continue
-        rr, cc = np.nonzero(m)
-        dets.append(Detection(label=by_id[iid].category, score=0.9, mask_index=len(masks), confirmed=True,
-                              bbox_xyxy_px=[float(cc.min()), float(rr.min()), float(cc.max()), float(rr.max())]))
-        masks.append(m.astype(np.uint8))
-    arr = np.stack(masks) if masks else np.zeros((0, H, W), np.uint8)
-    msg = Detections(episode_id="e", step=step, robot="r0", backend="sim", caption=f"the {caption_cat}",
-                     detections=dets)
-    return msg, {"masks": arr, "similarity": sim.astype(np.float16)}
-
-
 @pytest.fixture(scope="module")
 def surveys() -> list[Survey]:
     cam = CameraSpec(width_px=W, height_px=H)
@@ -104,7 +83,7 @@ def surveys() -> list[Survey]:
                 fd = prepare_frame(fr, {"depth": depth_to_wire(f.depth_m)}, params)
                 mapper = mapper or Mapper(params, x, y)
                 mapper.add_geometry(fd)
-                dets, darrs = _detections(sc, f.instance_ids, k, cat)
+                dets, darrs = truth_detections(sc.by_id, f.instance_ids, k, cat, MIN_PX)
                 for d in dets.detections:
                     iid = int(np.bincount(f.instance_ids[darrs["masks"][d.mask_index] > 0]).argmax())
                     seen[iid] = seen.get(iid, 0) + 1
