@@ -275,6 +275,10 @@ class ActiveGoal(Message):
     stamp_s: FiniteFloat = Field(default_factory=time.time)
     active: bool = Field(default=True, description="False once the goal ended or was cancelled")
 
+    def serves(self, episode_id: str | None) -> bool:
+        """Whether frames of ``episode_id`` are this goal's work (an unbound goal takes any episode)."""
+        return self.episode_id is None or self.episode_id == episode_id
+
 
 # --------------------------------------------------------------------------------------------------
 # Perception (perception -> mapping, planner)

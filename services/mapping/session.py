@@ -74,7 +74,7 @@ class RobotSession:
         self.sem_goal_id = None
         self.last_state = None
         self.walls_due = None
-        if self.goal is not None and self.goal.episode_id not in (None, episode_id):
+        if self.goal is not None and not self.goal.serves(episode_id):
             self.goal = None
 
     def _current_or_new(self, episode_id: str) -> bool:
@@ -89,7 +89,7 @@ class RobotSession:
     @property
     def all_confirmed(self) -> bool:
         """Category verification switched off for this goal: every detection counts as confirmed."""
-        return bool(self.goal is not None and self.goal.episode_id in (None, self.episode_id)
+        return bool(self.goal is not None and self.goal.serves(self.episode_id)
                     and not self.goal.options.verify_category)
 
     # ---- inputs ---------------------------------------------------------------------------------
