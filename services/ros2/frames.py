@@ -124,6 +124,19 @@ def pose_of(odom: Any) -> Pose2D:
         raise Refused("malformed", f"odometry pose: {exc}") from None
 
 
+def _nearest(samples: deque, t_s: float, limit_s: float, none: tuple[str, str],
+             far: tuple[str, str, str]) -> "_Timed":
+    """The sample stamped nearest ``t_s``; :class:`Refused` with ``none`` = (reason, what) when there is
+    none, ``far`` = (reason, what, to what) when the nearest is more than ``limit_s`` away."""
+    if not samples:
+        raise Refused(none[0], f"no {none[1]} received yet")
+    best = min(samples, key=lambda x: abs(x.t_s - t_s))
+    if abs(best.t_s - t_s) > limit_s:
+        raise Refused(far[0], f"nearest {far[1]} is {abs(best.t_s - t_s) * 1e3:.0f} ms from the {far[2]} "
+                              f"(limit {limit_s * 1e3:.0f} ms)")
+    return best
+
+
 @dataclass
 class _Timed:
     t_s: float
@@ -190,18 +203,10 @@ class FrameAssembler:
     def _pair(self, color: _Timed, step: int) -> tuple[Frame, dict[str, np.ndarray]]:
         if self._camera is None:
             raise Refused("no_camera_info", "no camera_info received yet")
-        if not self._depths:
-            raise Refused("no_depth", "no depth image received yet")
-        depth = min(self._depths, key=lambda d: abs(d.t_s - color.t_s))
-        if abs(depth.t_s - color.t_s) > self.settings.stamp_skew_max_s:
-            raise Refused("unsynced", f"nearest depth is {abs(depth.t_s - color.t_s) * 1e3:.0f} ms from the colour "
-                                      f"image (limit {self.settings.stamp_skew_max_s * 1e3:.0f} ms)")
-        if not self._poses:
-            raise Refused("no_pose", "no odometry received yet")
-        pose = min(self._poses, key=lambda p: abs(p.t_s - color.t_s))
-        if abs(pose.t_s - color.t_s) > self.settings.pose_skew_max_s:
-            raise Refused("stale_pose", f"nearest odometry is {abs(pose.t_s - color.t_s) * 1e3:.0f} ms from the "
-                                        f"image (limit {self.settings.pose_skew_max_s * 1e3:.0f} ms)")
+        depth = _nearest(self._depths, color.t_s, self.settings.stamp_skew_max_s, ("no_depth", "depth image"),
+                         ("unsynced", "depth", "colour image"))
+        pose = _nearest(self._poses, color.t_s, self.settings.pose_skew_max_s, ("no_pose", "odometry"),
+                        ("stale_pose", "odometry", "image"))
         cam, rgb = self._camera, color.value
         dmap, enc = depth.value
         hw = (cam.height_px, cam.width_px)
